@@ -1,0 +1,18 @@
+"""fastparticles: a particle-system simulator with Numba kernels.
+
+Point masses, force objects, the derivative loop and ODE solvers of Witkin &
+Baraff's *Physically Based Modeling* notes, plus point-plane collisions.
+"""
+
+from . import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR before numba loads)
+from .errors import InstabilityError
+from .forces import Drag, ForceField, Gravity, Springs
+from .integrators import names as methods
+from .planes import Plane
+from .scene import Scene
+from .trajectory import Energy, Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
+           "Trajectory", "Energy", "InstabilityError", "methods", "__version__"]

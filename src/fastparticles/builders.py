@@ -1,0 +1,63 @@
+"""Ready-made particle layouts: boxes of random particles, cloth grids."""
+
+import numpy as np
+
+from . import _checks
+
+__all__ = ["box", "cloth"]
+
+
+def box(count, low, high, seed=0):
+    """``count`` positions drawn uniformly in the box [low, high] [m].
+
+    Returns an array of shape (count, 3).
+    """
+    count = _checks.count(count, "count")
+    lo = _checks.vec3(low, "low")
+    hi = _checks.vec3(high, "high")
+    if np.any(hi < lo):
+        raise ValueError(f"high: must be >= low in every component, got low={lo}, high={hi}")
+    rng = np.random.default_rng(_checks.count(seed, "seed"))
+    return lo + (hi - lo) * rng.random((count, 3))
+
+
+def cloth(shape, spacing, origin=(0.0, 0.0, 0.0)):
+    """A flat rectangular grid in the x-y plane, with its springs.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        Particles along x and y, each >= 2.
+    spacing : float
+        Distance between neighbours [m], > 0.
+    origin : array_like, shape (3,)
+        Position of particle 0 [m].
+
+    Returns
+    -------
+    x : ndarray, shape (nx * ny, 3)
+        Positions; particle ``(i, j)`` has index ``i * ny + j``.
+    structural : ndarray of int64, shape (M1, 2)
+        Springs between neighbours along x and along y.
+    shear : ndarray of int64, shape (M2, 2)
+        Springs along both diagonals of every cell.
+    corners : ndarray of int64, shape (4,)
+        Indices of the four corner particles.
+    """
+    if len(shape) != 2:
+        raise ValueError(f"shape: must be two integers (nx, ny), got {shape!r}")
+    nx = _checks.count(shape[0], "shape[0]", low=2)
+    ny = _checks.count(shape[1], "shape[1]", low=2)
+    h = _checks.scalar(spacing, "spacing", low=0.0, low_open=True)
+    o = _checks.vec3(origin, "origin")
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    x = np.stack([o[0] + h * i.ravel(), o[1] + h * j.ravel(), np.full(nx * ny, o[2])], axis=1)
+    idx = (i * ny + j)
+    structural = np.concatenate([
+        np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], axis=1),
+        np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1)])
+    shear = np.concatenate([
+        np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], axis=1),
+        np.stack([idx[1:, :-1].ravel(), idx[:-1, 1:].ravel()], axis=1)])
+    corners = np.array([idx[0, 0], idx[0, -1], idx[-1, 0], idx[-1, -1]], dtype=np.int64)
+    return x, structural.astype(np.int64), shear.astype(np.int64), corners

@@ -1,0 +1,83 @@
+"""Point-plane collision detection and response."""
+
+from .._jit import jit, prange, twin
+
+
+@jit
+def collide_one(x, y, z, vx, vy, vz, px, py, pz, nx, ny, nz, kr, mu, v_rest):
+    """One particle against one plane; returns the new (x, y, z, vx, vy, vz).
+
+    Contact when ``d = N.(x - P) <= 0``; a particle below the plane is put
+    back on it.  When also ``vn = N.v < 0`` the normal velocity becomes
+    ``-kr vn`` (or 0 when ``|vn| < v_rest``, resting contact, so a particle at
+    rest does not buzz) and Coulomb friction shortens the tangential velocity
+    by ``mu`` times the normal impulse, never reversing it.  No float
+    literals enter the arithmetic, so float32 stays float32.
+    """
+    d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+    if d > 0:
+        return x, y, z, vx, vy, vz
+    if d < 0:
+        x = x - d * nx
+        y = y - d * ny
+        z = z - d * nz
+    vn = nx * vx + ny * vy + nz * vz
+    if vn < 0:
+        tx = vx - vn * nx
+        ty = vy - vn * ny
+        tz = vz - vn * nz
+        if -vn < v_rest:
+            vn_new = vn - vn
+            impulse = -vn
+        else:
+            vn_new = -kr * vn
+            impulse = vn_new - vn
+        if mu > 0:
+            vt = (tx * tx + ty * ty + tz * tz) ** 0.5
+            cut = mu * impulse
+            if cut >= vt:
+                tx = tx - tx
+                ty = ty - ty
+                tz = tz - tz
+            else:
+                s = (vt - cut) / vt
+                tx = tx * s
+                ty = ty * s
+                tz = tz * s
+        vx = tx + vn_new * nx
+        vy = ty + vn_new * ny
+        vz = tz + vn_new * nz
+    return x, y, z, vx, vy, vz
+
+
+@jit
+def collide_all(x, y, z, vx, vy, vz, pp, pn, kr, mu, v_rest):
+    """One particle against every plane, in order."""
+    for p in range(pp.shape[0]):
+        x, y, z, vx, vy, vz = collide_one(x, y, z, vx, vy, vz,
+                                          pp[p, 0], pp[p, 1], pp[p, 2],
+                                          pn[p, 0], pn[p, 1], pn[p, 2],
+                                          kr[p], mu[p], v_rest)
+    return x, y, z, vx, vy, vz
+
+
+@twin
+def planes(xs, vs, inv_mass, pp, pn, kr, mu, v_rest):
+    """Collide every free particle with every plane, in place.
+
+    pp, pn (P, 3): plane points [m] and unit normals; kr, mu (P,);
+    v_rest [m/s]: normal speeds below it end in resting contact.
+    Pinned particles (inv_mass = 0) are left alone.
+    """
+    for i in prange(xs.shape[1]):
+        if inv_mass[i] == 0:
+            continue
+        x, y, z, vx, vy, vz = collide_all(xs[0, i], xs[1, i], xs[2, i],
+                                          vs[0, i], vs[1, i], vs[2, i],
+                                          pp, pn, kr, mu, v_rest)
+        xs[0, i] = x
+        xs[1, i] = y
+        xs[2, i] = z
+        vs[0, i] = vx
+        vs[1, i] = vy
+        vs[2, i] = vz

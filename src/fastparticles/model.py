@@ -1,0 +1,41 @@
+"""Static model data: masses, pins, forces and planes (no per-step state)."""
+
+import numpy as np
+
+__all__ = []
+
+
+class Model:
+    """What a scene is made of; changes only through ``Scene`` methods.
+
+    Attributes
+    ----------
+    dtype : numpy.dtype
+        float64 or float32, for every array below.
+    mass : ndarray, shape (N,)
+        Particle masses [kg], finite and > 0.
+    inv_mass : ndarray, shape (N,)
+        ``1 / mass`` [1/kg], 0 for pinned particles.
+    pinned : ndarray of bool, shape (N,)
+        True where a particle is pinned.
+    gravity, drag, fields, planes : list
+        The force and plane objects added, in order.
+    springs : list of tuple
+        One ``(pairs (M, 2) int64, ks, kd, rest)`` per spring set, arrays of
+        shape (M,) in float64, ``rest`` resolved to lengths [m].
+    """
+
+    def __init__(self, dtype):
+        self.dtype = dtype
+        self.mass = np.zeros(0, dtype)
+        self.inv_mass = np.zeros(0, dtype)
+        self.pinned = np.zeros(0, bool)
+        self.gravity = []
+        self.drag = []
+        self.springs = []
+        self.fields = []
+        self.planes = []
+
+    @property
+    def n(self):
+        return self.mass.shape[0]

@@ -1,0 +1,47 @@
+"""Collision planes: validated parameters, no loops."""
+
+import numpy as np
+
+from . import _checks
+
+__all__ = ["Plane"]
+
+
+class Plane:
+    """An infinite plane that particles collide with from its normal side.
+
+    Parameters
+    ----------
+    point : array_like, shape (3,)
+        Any point P on the plane [m].
+    normal : array_like, shape (3,)
+        Normal N pointing to the allowed side; normalised here.  A zero
+        normal is an error.
+    restitution : float
+        Coefficient of restitution ``kr`` in [0, 1]: the normal velocity after
+        a bounce is ``-kr`` times the one before.
+    friction : float
+        Coulomb friction coefficient ``mu >= 0``: the tangential velocity is
+        shortened by ``mu`` times the normal impulse, never reversed.
+    """
+
+    def __init__(self, point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0),
+                 restitution=0.5, friction=0.0):
+        p = _checks.vec3(point, "Plane.point")
+        n = _checks.vec3(normal, "Plane.normal")
+        scale = float(np.max(np.abs(n)))
+        if scale == 0.0:
+            raise ValueError("Plane.normal: must be a non-zero vector (it is normalised), "
+                             "got (0, 0, 0)")
+        n = n / scale  # scaled first so the length cannot overflow or underflow
+        self.point = p
+        self.normal = n / np.sqrt(np.dot(n, n))
+        self.restitution = _checks.scalar(restitution, "Plane.restitution", low=0.0, high=1.0)
+        self.friction = _checks.scalar(friction, "Plane.friction", low=0.0)
+        self.point.setflags(write=False)
+        self.normal.setflags(write=False)
+
+    def __repr__(self):
+        return (f"Plane(point={tuple(float(c) for c in self.point)}, "
+                f"normal={tuple(round(float(c), 6) for c in self.normal)}, "
+                f"restitution={self.restitution}, friction={self.friction})")

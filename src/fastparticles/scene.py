@@ -1,0 +1,279 @@
+"""Scene: owns the arrays, checks every input, builds the plan, calls it.
+
+It holds no physics: forces live in kernels, methods in ``integrators``.
+Every public method checks all of its input before changing anything, so an
+error leaves the scene as it was.
+"""
+
+import numpy as np
+
+from . import _checks, integrators
+from .forces import Drag, ForceField, Gravity, Springs
+from .kernels import energy as ke
+from .kernels import forces as kf
+from .model import Model
+from .plan import Plan
+from .planes import Plane
+from .state import State
+from .trajectory import Energy, Trajectory
+
+__all__ = ["Scene"]
+
+_ADDABLE = (Gravity, Drag, Springs, ForceField, Plane)
+
+
+class Scene:
+    """A particle system: point masses, the forces on them, collision planes.
+
+    Parameters
+    ----------
+    dtype : {numpy.float64, numpy.float32}
+        Floating type of every state array and of the kernels' arithmetic.
+
+    Notes
+    -----
+    ``x``, ``v`` and ``f`` are (N, 3) views of structure-of-arrays storage
+    (3, N): writing into them changes the scene.  They are views of the
+    current arrays: ``add_particles`` reallocates, so fetch them again after
+    it.
+    """
+
+    def __init__(self, dtype=np.float64):
+        self._dtype = _checks.dtype_choice(dtype)
+        self._model = Model(self._dtype)
+        self._state = State(self._dtype)
+        self._plans = {}
+
+    # -- building ------------------------------------------------------------
+    def add_particles(self, x, v=None, mass=1.0):
+        """Add particles; returns their indices (int64 array).
+
+        Parameters
+        ----------
+        x : array_like, shape (k, 3)
+            Positions [m], finite.
+        v : array_like, shape (k, 3), optional
+            Velocities [m/s], finite; zeros by default.
+        mass : float or array_like, shape (k,)
+            Masses [kg], finite and > 0 with ``1/mass`` finite in the dtype.
+        """
+        dt = self._dtype
+        x = _checks.points(x, "x", dt)
+        k = x.shape[0]
+        v = np.zeros_like(x) if v is None else _checks.points(v, "v", dt, n=k)
+        m = _checks.per_item(mass, "mass", k, dt, low=0.0, low_open=True)
+        with np.errstate(over="ignore", divide="ignore"):
+            inv = (np.float64(1.0) / m).astype(dt)
+        if not np.all(np.isfinite(inv)):
+            i = int(np.argmax(~np.isfinite(inv)))
+            raise ValueError(f"mass: 1/mass must be finite in {dt.name}; item {i} is "
+                             f"{m[i]!r}, too small; use a larger mass or float64")
+        model, n0 = self._model, self._model.n
+        self._state.grow(x, v)
+        model.mass = np.concatenate([model.mass, m])
+        model.inv_mass = np.concatenate([model.inv_mass, inv])
+        model.pinned = np.concatenate([model.pinned, np.zeros(k, bool)])
+        self._changed()
+        return np.arange(n0, n0 + k, dtype=np.int64)
+
+    def add(self, item):
+        """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it."""
+        model = self._model
+        if isinstance(item, Gravity):
+            model.gravity.append(item)
+        elif isinstance(item, Drag):
+            model.drag.append(item)
+        elif isinstance(item, Springs):
+            model.springs.append(self._bind_springs(item))
+        elif isinstance(item, ForceField):
+            self._probe_field(item)
+            model.fields.append(item)
+        elif isinstance(item, Plane):
+            model.planes.append(item)
+        else:
+            names = ", ".join(c.__name__ for c in _ADDABLE)
+            raise TypeError(f"add: expected one of {names}, got {type(item).__name__}")
+        self._changed()
+        return item
+
+    def _bind_springs(self, springs):
+        n = self._model.n
+        pairs = springs.pairs
+        if pairs.size and pairs.max() >= n:
+            s = int(np.argmax(pairs.max(axis=1) >= n))
+            raise ValueError(f"Springs.pairs: spring {s} names particle {int(pairs[s].max())}, "
+                             f"but the scene has {n} particles (valid: 0..{n - 1}); "
+                             "add the particles first")
+        if springs.rest is None:
+            xs = self._state.xs.astype(np.float64)
+            rest = np.linalg.norm(xs[:, pairs[:, 0]] - xs[:, pairs[:, 1]], axis=0)
+        else:
+            rest = springs.rest
+        return (pairs, springs.ks, springs.kd, rest)
+
+    def _probe_field(self, field):
+        # Compile and call the user's function once, here, so that a wrong
+        # signature is a TypeError now and not an error in the middle of a step.
+        one = np.zeros((3, 1), self._dtype)
+        out = np.zeros((3, 1), self._dtype)
+        try:
+            kf.field.serial(one, one, 0.0, field.fn, out)
+        except Exception as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise TypeError("ForceField.fn: must take (x, v, t) with x and v (3,) arrays and "
+                            f"return a 3-tuple of numbers; calling it failed: {msg}") from None
+
+    def pin(self, indices):
+        """Pin particles: they keep their position whatever the forces."""
+        idx = _checks.indices(indices, "pin indices", self._model.n)
+        self._model.pinned[idx] = True
+        self._model.inv_mass[idx] = 0
+        self._state.vs[:, idx] = 0
+        self._changed()
+        return idx
+
+    def _changed(self):
+        self._plans.clear()
+
+    # -- state ---------------------------------------------------------------
+    @property
+    def dtype(self):
+        """Floating type of the scene's arrays."""
+        return self._dtype
+
+    @property
+    def n(self):
+        """Number of particles."""
+        return self._model.n
+
+    def __len__(self):
+        return self._model.n
+
+    @property
+    def x(self):
+        """Positions [m], (N, 3) live view."""
+        return self._state.xs.T
+
+    @x.setter
+    def x(self, value):
+        self._state.xs[...] = _checks.points(value, "x", self._dtype, n=self.n).T
+
+    @property
+    def v(self):
+        """Velocities [m/s], (N, 3) live view."""
+        return self._state.vs.T
+
+    @v.setter
+    def v(self, value):
+        v = _checks.points(value, "v", self._dtype, n=self.n)
+        self._state.vs[...] = v.T
+
+    @property
+    def f(self):
+        """Forces [N] at the current state, (N, 3): evaluated on access."""
+        st = self._state
+        plan = self.plan()
+        plan.derivative(st.xs, st.vs, st.t, st.f, st.scratch("a"))
+        return st.f.T
+
+    @property
+    def mass(self):
+        """Masses [kg], (N,) read-only view (pinning changes inv_mass only)."""
+        m = self._model.mass.view()
+        m.setflags(write=False)
+        return m
+
+    @property
+    def inv_mass(self):
+        """``1/mass`` [1/kg], 0 for pinned particles; (N,) read-only view."""
+        m = self._model.inv_mass.view()
+        m.setflags(write=False)
+        return m
+
+    @property
+    def pinned(self):
+        """Indices of pinned particles."""
+        return np.flatnonzero(self._model.pinned)
+
+    @property
+    def t(self):
+        """Simulated time [s]."""
+        return self._state.t
+
+    @t.setter
+    def t(self, value):
+        self._state.t = _checks.scalar(value, "t")
+
+    # -- stepping ------------------------------------------------------------
+    def plan(self, method=None):
+        """The stages this scene runs each step (for ``method``, if given)."""
+        if method is not None:
+            integrators.get(method)
+        plan = self._plans.get(method)
+        if plan is None:
+            plan = self._plans[method] = Plan(self._model, method)
+        return plan
+
+    def step(self, dt, n=1, method="euler"):
+        """Advance ``n`` fixed steps of ``dt`` [s] with ``method``."""
+        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
+        n = _checks.count(n, "n")
+        integ = integrators.get(method)
+        integ.advance(self.plan(method), self._state, dt, n)
+        return self
+
+    def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False):
+        """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
+
+        Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
+        start, every ``record_every`` steps, and at the end.
+        """
+        t_end = _checks.scalar(t_end, "t_end")
+        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
+        integ = integrators.get(method)
+        if record_every is not None:
+            record_every = _checks.count(record_every, "record_every", low=1)
+        if not isinstance(record_v, (bool, np.bool_)):
+            raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
+        st = self._state
+        if t_end < st.t:
+            raise ValueError(f"t_end: must be >= the scene's time t = {st.t!r}, got {t_end!r}")
+        n_steps = int(round((t_end - st.t) / dt))
+        every = record_every or max(n_steps, 1)
+        chunks = [every] * (n_steps // every) + ([n_steps % every] if n_steps % every else [])
+        k = len(chunks) + 1
+        ts = np.empty(k)
+        xs = np.empty((k, self.n, 3), self._dtype)
+        vs = np.empty((k, self.n, 3), self._dtype) if record_v else None
+        plan = self.plan(method)
+
+        def record(j):
+            ts[j] = st.t
+            xs[j] = st.xs.T
+            if vs is not None:
+                vs[j] = st.vs.T
+
+        record(0)
+        for j, c in enumerate(chunks, start=1):
+            integ.advance(plan, st, dt, c)
+            record(j)
+        return Trajectory(t=ts, x=xs, v=vs, steps=n_steps)
+
+    def energy(self):
+        """Kinetic, potential (gravity + springs) and total energy [J]."""
+        st, plan = self._state, self.plan()
+        kin = ke.kinetic(st.vs, self._model.mass)
+        pot = 0.0
+        if plan.gravity is not None:
+            gx, gy, gz = (float(c) for c in plan.gravity)
+            pot += ke.gravity_potential(st.xs, self._model.mass, gx, gy, gz)
+        if plan.springs is not None:
+            s = plan.springs
+            pot += ke.spring_potential(st.xs, s.a, s.b, s.ks, s.rest)
+        return Energy(kin, pot, kin + pot)
+
+    def __repr__(self):
+        m = self._model
+        return (f"Scene({self.n} particles, {self._dtype.name}, t={self.t:g}, "
+                f"{len(m.gravity) + len(m.drag) + len(m.springs) + len(m.fields)} forces, "
+                f"{len(m.planes)} planes, {int(m.pinned.sum())} pinned)")
