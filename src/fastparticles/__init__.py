@@ -5,6 +5,7 @@ Baraff's *Physically Based Modeling* notes, plus point-plane collisions.
 """
 
 from . import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR before numba loads)
+from . import builders
 from .errors import InstabilityError
 from .forces import Drag, ForceField, Gravity, Springs
 from .integrators import names as methods
@@ -15,4 +16,4 @@ from .trajectory import Energy, Trajectory
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
-           "Trajectory", "Energy", "InstabilityError", "methods", "__version__"]
+           "Trajectory", "Energy", "InstabilityError", "methods", "builders", "__version__"]

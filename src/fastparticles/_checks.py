@@ -123,8 +123,9 @@ def indices(value, name, n, shape_desc="(k,)", ndim=1, last=None):
         if lo < 0:
             raise ValueError(f"{name}: indices must be >= 0 (negative indices do not wrap), got {int(lo)}")
         if hi >= n:
+            valid = f"valid: 0..{n - 1}" if n else "the scene has no particles yet"
             raise ValueError(f"{name}: index {int(hi)} is out of range for {n} particles "
-                             f"(valid: 0..{n - 1})")
+                             f"({valid})")
     return np.array(arr, dtype=np.int64, order="C", copy=True)
 
 

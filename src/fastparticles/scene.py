@@ -102,7 +102,8 @@ class Scene:
         if pairs.size and pairs.max() >= n:
             s = int(np.argmax(pairs.max(axis=1) >= n))
             raise ValueError(f"Springs.pairs: spring {s} names particle {int(pairs[s].max())}, "
-                             f"but the scene has {n} particles (valid: 0..{n - 1}); "
+                             f"out of range for the scene's {n} particles "
+                             f"({f'valid: 0..{n - 1}' if n else 'none yet'}); "
                              "add the particles first")
         if springs.rest is None:
             xs = self._state.xs.astype(np.float64)

@@ -1,0 +1,160 @@
+"""Every bad input: a clear ValueError/TypeError naming the field, raised
+before anything changes, and the scene still usable afterwards."""
+
+import numba
+import numpy as np
+import pytest
+
+import fastparticles as fp
+
+
+def populated(dtype=np.float64):
+    s = fp.Scene(dtype=dtype)
+    s.add_particles([[0, 0, 1], [1, 0, 1], [0, 1, 1], [1, 1, 1]], v=[[0, 0, 1]] * 4, mass=[1, 2, 3, 4])
+    s.add(fp.Gravity())
+    s.add(fp.Springs([[0, 1], [1, 2]], ks=10.0, kd=0.1))
+    s.add(fp.Plane())
+    s.pin([3])
+    s.step(1e-3, n=3)
+    return s
+
+
+def snapshot(s):
+    return (s.x.copy(), s.v.copy(), s.mass.copy(), s.inv_mass.copy(), s.t, s.n,
+            tuple(s.plan().stages), str(s.plan()), s.pinned.copy())
+
+
+def same(a, b):
+    for p, q in zip(a, b):
+        if isinstance(p, np.ndarray):
+            np.testing.assert_array_equal(p, q)
+            assert p.dtype == q.dtype
+        else:
+            assert p == q
+
+
+@numba.njit
+def two_tuple(x, v, t):
+    return (1.0, 2.0)
+
+
+def not_jitted(x, v, t):
+    return (0.0, 0.0, 0.0)
+
+
+nan = float("nan")
+inf = float("inf")
+
+CASES = [
+    # (id, action, exception, words in the message)
+    ("x-nan", lambda s: s.add_particles([[0, 0, nan]]), ValueError, ["x", "finite"]),
+    ("x-inf", lambda s: s.add_particles([[inf, 0, 0]]), ValueError, ["x", "finite"]),
+    ("x-shape", lambda s: s.add_particles([[0, 0]]), ValueError, ["x", "(n, 3)"]),
+    ("x-1d", lambda s: s.add_particles([0, 0, 0]), ValueError, ["x", "(n, 3)"]),
+    ("x-str", lambda s: s.add_particles([["a", "b", "c"]]), TypeError, ["x", "real numbers"]),
+    ("x-complex", lambda s: s.add_particles(np.ones((1, 3), complex)), TypeError, ["x"]),
+    ("x-ragged", lambda s: s.add_particles([[0, 0, 0], [1]]), TypeError, ["x"]),
+    ("v-shape", lambda s: s.add_particles([[0, 0, 0]], v=[[0, 0, 0], [1, 1, 1]]), ValueError, ["v", "(1, 3)"]),
+    ("v-nan", lambda s: s.add_particles([[0, 0, 0]], v=[[nan, 0, 0]]), ValueError, ["v", "finite"]),
+    ("mass-zero", lambda s: s.add_particles([[0, 0, 0]], mass=0.0), ValueError, ["mass", "> 0"]),
+    ("mass-negative", lambda s: s.add_particles([[0, 0, 0]], mass=-1.0), ValueError, ["mass", "> 0"]),
+    ("mass-nan", lambda s: s.add_particles([[0, 0, 0]], mass=nan), ValueError, ["mass", "finite"]),
+    ("mass-inf", lambda s: s.add_particles([[0, 0, 0]], mass=inf), ValueError, ["mass", "finite"]),
+    ("mass-tiny", lambda s: s.add_particles([[0, 0, 0]], mass=1e-310), ValueError, ["1/mass", "finite"]),
+    ("mass-shape", lambda s: s.add_particles([[0, 0, 0]], mass=[1.0, 2.0]), ValueError, ["mass", "(1,)"]),
+    ("springs-range", lambda s: s.add(fp.Springs([[0, 4]])), ValueError, ["Springs.pairs", "4", "0..3"]),
+    ("springs-huge", lambda s: s.add(fp.Springs([[0, 2**62]])), ValueError, ["Springs.pairs", "range"]),
+    ("springs-negative", lambda s: s.add(fp.Springs([[0, -1]])), ValueError, ["Springs.pairs", ">= 0"]),
+    ("springs-float", lambda s: s.add(fp.Springs([[0.0, 1.0]])), TypeError, ["Springs.pairs", "integers"]),
+    ("springs-self", lambda s: s.add(fp.Springs([[2, 2]])), ValueError, ["Springs.pairs", "itself"]),
+    ("springs-shape", lambda s: s.add(fp.Springs([[0, 1, 2]])), ValueError, ["Springs.pairs", "(n_springs, 2)"]),
+    ("springs-ks", lambda s: s.add(fp.Springs([[0, 1]], ks=-1.0)), ValueError, ["Springs.ks", ">= 0"]),
+    ("springs-kd", lambda s: s.add(fp.Springs([[0, 1]], kd=-0.1)), ValueError, ["Springs.kd", ">= 0"]),
+    ("springs-ks-len", lambda s: s.add(fp.Springs([[0, 1]], ks=[1.0, 2.0])), ValueError, ["Springs.ks", "(1,)"]),
+    ("springs-rest", lambda s: s.add(fp.Springs([[0, 1]], rest=-1.0)), ValueError, ["Springs.rest", ">= 0"]),
+    ("springs-ks-nan", lambda s: s.add(fp.Springs([[0, 1]], ks=nan)), ValueError, ["Springs.ks", "finite"]),
+    ("drag-negative", lambda s: s.add(fp.Drag(-0.1)), ValueError, ["Drag.k", ">= 0"]),
+    ("drag-nan", lambda s: s.add(fp.Drag(nan)), ValueError, ["Drag.k", "finite"]),
+    ("drag-str", lambda s: s.add(fp.Drag("0.1")), TypeError, ["Drag.k"]),
+    ("gravity-shape", lambda s: s.add(fp.Gravity((0, -9.8))), ValueError, ["Gravity.g", "(3,)"]),
+    ("gravity-nan", lambda s: s.add(fp.Gravity((0, 0, nan))), ValueError, ["Gravity.g", "finite"]),
+    ("plane-zero-normal", lambda s: s.add(fp.Plane(normal=(0, 0, 0))), ValueError, ["Plane.normal", "non-zero"]),
+    ("plane-restitution-high", lambda s: s.add(fp.Plane(restitution=1.5)), ValueError, ["Plane.restitution", "<= 1"]),
+    ("plane-restitution-low", lambda s: s.add(fp.Plane(restitution=-0.1)), ValueError, ["Plane.restitution", ">= 0"]),
+    ("plane-friction", lambda s: s.add(fp.Plane(friction=-0.5)), ValueError, ["Plane.friction", ">= 0"]),
+    ("plane-point", lambda s: s.add(fp.Plane(point=(0, nan, 0))), ValueError, ["Plane.point", "finite"]),
+    ("field-not-jitted", lambda s: s.add(fp.ForceField(not_jitted)), TypeError, ["ForceField.fn", "njit"]),
+    ("field-bad-return", lambda s: s.add(fp.ForceField(two_tuple)), TypeError, ["ForceField.fn", "3-tuple"]),
+    ("add-unknown", lambda s: s.add("gravity"), TypeError, ["add", "Gravity"]),
+    ("dt-zero", lambda s: s.step(0.0), ValueError, ["dt", "> 0"]),
+    ("dt-negative", lambda s: s.step(-1e-3), ValueError, ["dt", "> 0"]),
+    ("dt-nan", lambda s: s.step(nan), ValueError, ["dt", "finite"]),
+    ("dt-inf", lambda s: s.step(inf), ValueError, ["dt", "finite"]),
+    ("dt-str", lambda s: s.step("0.01"), TypeError, ["dt", "real number"]),
+    ("n-negative", lambda s: s.step(1e-3, n=-1), ValueError, ["n", ">= 0"]),
+    ("n-float", lambda s: s.step(1e-3, n=2.5), TypeError, ["n", "integer"]),
+    ("method-unknown", lambda s: s.step(1e-3, method="rk7"), ValueError,
+     ["method", "rk7", "euler", "symplectic_euler"]),
+    ("method-type", lambda s: s.step(1e-3, method=4), TypeError, ["method"]),
+    ("run-method", lambda s: s.run(1.0, method="leapfrog"), ValueError, ["method", "euler"]),
+    ("run-backwards", lambda s: s.run(-1.0), ValueError, ["t_end", ">="]),
+    ("run-dt", lambda s: s.run(1.0, dt=0), ValueError, ["dt"]),
+    ("run-every", lambda s: s.run(1.0, record_every=0), ValueError, ["record_every", ">= 1"]),
+    ("plan-method", lambda s: s.plan("nope"), ValueError, ["method", "euler"]),
+    ("pin-range", lambda s: s.pin([4]), ValueError, ["pin", "out of range"]),
+    ("pin-negative", lambda s: s.pin([-1]), ValueError, ["pin", ">= 0"]),
+    ("pin-float", lambda s: s.pin([1.0]), TypeError, ["pin", "integers"]),
+    ("set-x-shape", lambda s: setattr(s, "x", np.zeros((3, 3))), ValueError, ["x", "(4, 3)"]),
+    ("set-v-nan", lambda s: setattr(s, "v", np.full((4, 3), nan)), ValueError, ["v", "finite"]),
+    ("set-t-nan", lambda s: setattr(s, "t", nan), ValueError, ["t", "finite"]),
+]
+
+
+@pytest.mark.parametrize("action, exc, words", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input_leaves_scene_unchanged(action, exc, words):
+    s = populated()
+    before = snapshot(s)
+    with pytest.raises(exc) as info:
+        action(s)
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+    same(snapshot(s), before)
+    s.step(1e-3, n=2, method="symplectic_euler")  # still usable
+    assert s.t == pytest.approx(before[4] + 2e-3)
+
+
+@pytest.mark.parametrize("bad", [1e39, 1e-46], ids=["overflow", "underflow"])
+def test_float32_mass_limits(bad):
+    s = populated(np.float32)
+    before = snapshot(s)
+    with pytest.raises(ValueError, match="mass"):
+        s.add_particles([[0, 0, 0]], mass=bad)
+    same(snapshot(s), before)
+
+
+def test_float32_position_overflow():
+    s = populated(np.float32)
+    with pytest.raises(ValueError, match="x: must be finite in float32"):
+        s.add_particles([[1e39, 0, 0]])
+
+
+def test_bad_dtype():
+    with pytest.raises(ValueError, match="dtype"):
+        fp.Scene(dtype=np.int32)
+    with pytest.raises(TypeError, match="dtype"):
+        fp.Scene(dtype="not a dtype")
+
+
+def test_good_inputs_accepted():
+    s = fp.Scene(dtype=np.float32)
+    idx = s.add_particles(np.ones((2, 3), np.float64), v=np.zeros((2, 3), np.int64), mass=[1, 2])
+    np.testing.assert_array_equal(idx, [0, 1])
+    np.testing.assert_array_equal(s.add_particles(np.zeros((0, 3))), np.zeros(0, np.int64))
+    assert s.add_particles([[0, 0, 0]])[0] == 2
+    p = s.add(fp.Plane(normal=(0, 0, 1e-200)))
+    np.testing.assert_allclose(p.normal, [0, 0, 1])
+    s.add(fp.Springs(np.zeros((0, 2), np.int64)))
+    s.add(fp.Springs(np.array([[0, 1]], np.uint8), ks=[5.0], rest=[0.5]))
+    s.pin(np.array([0], np.int32))
+    s.step(np.float32(1e-3), n=np.int64(3))
+    assert s.x.dtype == np.float32
