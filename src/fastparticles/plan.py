@@ -4,6 +4,8 @@ A force kind that is absent has no stage and launches no kernel; the plan is
 rebuilt whenever the scene changes.  ``str(plan)`` names only what runs.
 """
 
+import math
+
 import numpy as np
 
 from .kernels import collisions as kc
@@ -185,8 +187,9 @@ class Plan:
     def v_rest(self, dt):
         """Normal speed below which a contact is resting: the speed gravity
         adds in two steps, so a particle at rest stays put."""
-        g = 0.0 if self.gravity is None else float(np.sqrt(sum(float(c) ** 2 for c in self.gravity)))
-        return self.dtype.type(2.0 * g * dt)
+        g = 0.0 if self.gravity is None else math.hypot(*(float(c) for c in self.gravity))
+        with np.errstate(over="ignore"):
+            return self.dtype.type(min(2.0 * g * dt, np.finfo(self.dtype).max))
 
     def after_step(self, xs, vs, dt):
         """Collisions with every plane, after each step of every method."""

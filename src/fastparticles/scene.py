@@ -79,6 +79,7 @@ class Scene:
     def add(self, item):
         """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it."""
         model = self._model
+        self._check_fits(item)
         if isinstance(item, Gravity):
             model.gravity.append(item)
         elif isinstance(item, Drag):
@@ -95,6 +96,22 @@ class Scene:
             raise TypeError(f"add: expected one of {names}, got {type(item).__name__}")
         self._changed()
         return item
+
+    _PARAMS = {Gravity: ("g",), Drag: ("k",), Springs: ("ks", "kd", "rest"),
+               Plane: ("point", "restitution", "friction")}
+
+    def _check_fits(self, item):
+        # A float64 parameter that is finite may still overflow a float32 scene.
+        for name in self._PARAMS.get(type(item), ()):
+            value = getattr(item, name)
+            if value is None:
+                continue
+            with np.errstate(over="ignore"):
+                cast = np.asarray(value, dtype=np.float64).astype(self._dtype)
+            if not np.all(np.isfinite(cast)):
+                raise ValueError(f"{type(item).__name__}.{name}: overflows the scene's dtype "
+                                 f"{self._dtype.name} (largest {np.finfo(self._dtype).max:.3g}); "
+                                 "use smaller values or a float64 scene")
 
     def _bind_springs(self, springs):
         n = self._model.n
@@ -272,6 +289,27 @@ class Scene:
             s = plan.springs
             pot += ke.spring_potential(st.xs, s.a, s.b, s.ks, s.rest)
         return Energy(kin, pot, kin + pot)
+
+    # -- checkpoints -----------------------------------------------------------
+    def save(self, path):
+        """Write an exact checkpoint (one ``.npz`` file), atomically.
+
+        Force fields are stored by ``module:qualname`` and re-imported on
+        load.
+        """
+        from . import checkpoint
+
+        return checkpoint.save(self, path)
+
+    @classmethod
+    def load(cls, path, fields=None):
+        """A scene from a checkpoint; resuming it gives the same bits as the
+        uninterrupted run.  ``fields`` maps a force field's index or
+        ``module:qualname`` to the function, for fields that cannot be
+        re-imported."""
+        from . import checkpoint
+
+        return checkpoint.load(cls, path, fields=fields)
 
     def __repr__(self):
         m = self._model

@@ -15,6 +15,9 @@ class State:
         see them through ``Scene.x`` etc. as (N, 3) views (``xs.T``).
     t : float
         Simulated time [s].
+    controller : dict
+        Scalars an adaptive method keeps between calls (its step size),
+        saved with checkpoints.
     """
 
     def __init__(self, dtype, n=0):
@@ -22,6 +25,7 @@ class State:
         self.vs = np.zeros((3, n), dtype)
         self.f = np.zeros((3, n), dtype)
         self.t = 0.0
+        self.controller = {}
         self._scratch = {}
 
     def scratch(self, name):
