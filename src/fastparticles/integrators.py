@@ -49,8 +49,10 @@ class Integrator:
 
     def _fused(self, plan, state, dt, n):
         kernel = kfused.explicit_free.pick(plan.n)
-        kernel(state.xs, state.vs, plan.mass, plan.inv_mass, *plan.free_params(),
-               plan.v_rest(dt), plan.dtype.type(dt), n, self.fused_flag)
+        xs, vs = state.xs, state.vs
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
+               *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
+               self.fused_flag, plan.drag is not None)
 
 
 def register(cls):

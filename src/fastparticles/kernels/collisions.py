@@ -1,5 +1,7 @@
 """Point-plane collision detection and response."""
 
+import math
+
 from .._jit import jit, prange, twin
 
 
@@ -33,7 +35,9 @@ def collide_one(x, y, z, vx, vy, vz, px, py, pz, nx, ny, nz, kr, mu, v_rest):
             vn_new = -kr * vn
             impulse = vn_new - vn
         if mu > 0:
-            vt = (tx * tx + ty * ty + tz * tz) ** 0.5
+            # math.sqrt is the llvm.sqrt intrinsic: vectorisable (``** 0.5`` is a
+            # libm pow call that blocks vectorisation of the fused kernels).
+            vt = math.sqrt(tx * tx + ty * ty + tz * tz)
             cut = mu * impulse
             if cut >= vt:
                 tx = tx - tx

@@ -1,61 +1,171 @@
 """Time-fused explicit steps for particles that no force couples.
 
 With only gravity, drag and planes, each particle's run of ``n`` steps is
-independent of every other particle's, so it is done in registers: one read
-and one write of x and v per call instead of per step.  The arithmetic is the
-generic path's, operation for operation, so the results are the same bits
-(tests/test_fused.py).
+independent of every other particle's.  The particles are cut into blocks
+small enough to stay in the L1 cache; each block takes all ``n`` steps
+before the next block is touched, so main memory is read and written once
+per call instead of once per step.  Inside a block the loop over particles
+is the inner loop, written without data-dependent control flow, so LLVM
+vectorises it across particles (structure-of-arrays rows, parameters as
+scalars, ``a = f * inv_mass``).  Planes are handled per block and step: a
+cheap vectorised contact test, and the collision pass only when some
+particle of the block touches the plane.
+
+The arithmetic is the generic path's, operation for operation (gravity
+``0 + m g``, drag ``- k v``, ``* inv_mass``, the same ``collide_one``), so the
+values equal those of the step-by-step path (``tests/test_fused.py``).
 """
 
-from .._jit import prange, twin
-from .collisions import collide_all
+from .._jit import jit, prange, twin
+from .collisions import collide_one
+
+#: Particles per cache block: 8 rows of 512 float64 values are 32 KiB.
+BLOCK = 512
+
+
+@jit
+def _integrate(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, dt, symplectic, drag,
+               test, px, py, pz, nx, ny, nz):
+    """One explicit step for one block (vectorised lane loop).  When
+    ``test``, returns how many free particles end on or below the plane
+    (P, N), as ``_touching`` would, while x is still in registers."""
+    hits = 0
+    # range(0, n) over block views: with range(lo, hi) LLVM cannot prove the
+    # index non-negative, keeps Numba's wrap-around test and does not vectorise.
+    for i in range(X.shape[0]):
+        w = inv_mass[i]
+        m = mass[i]
+        vx = VX[i]
+        vy = VY[i]
+        vz = VZ[i]
+        # The generic path clears f to 0 and adds m g: 0 + m g == m g.
+        fx = m * gx
+        fy = m * gy
+        fz = m * gz
+        if drag:
+            fx = fx - k * vx
+            fy = fy - k * vy
+            fz = fz - k * vz
+        ax = fx * w
+        ay = fy * w
+        az = fz * w
+        if symplectic:
+            vx = vx + dt * ax
+            vy = vy + dt * ay
+            vz = vz + dt * az
+            x = X[i] + dt * vx
+            y = Y[i] + dt * vy
+            z = Z[i] + dt * vz
+        else:
+            x = X[i] + dt * vx
+            y = Y[i] + dt * vy
+            z = Z[i] + dt * vz
+            vx = vx + dt * ax
+            vy = vy + dt * ay
+            vz = vz + dt * az
+        X[i] = x
+        Y[i] = y
+        Z[i] = z
+        VX[i] = vx
+        VY[i] = vy
+        VZ[i] = vz
+        if test:
+            d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+            hits += (d <= 0) & (w != 0)
+    return hits
+
+
+@jit
+def _touching(X, Y, Z, inv_mass, px, py, pz, nx, ny, nz):
+    """How many free particles of the block are on or below the plane."""
+    hits = 0
+    for i in range(X.shape[0]):
+        d = nx * (X[i] - px) + ny * (Y[i] - py) + nz * (Z[i] - pz)
+        hits += (d <= 0) & (inv_mass[i] != 0)
+    return hits
+
+
+@jit
+def _collide_block(X, Y, Z, VX, VY, VZ, inv_mass, px, py, pz, nx, ny, nz, kr, mu, v_rest):
+    """``collide_one`` for every free particle of the block (if-converted)."""
+    for i in range(X.shape[0]):
+        x, y, z, vx, vy, vz = collide_one(X[i], Y[i], Z[i], VX[i], VY[i], VZ[i],
+                                          px, py, pz, nx, ny, nz, kr, mu, v_rest)
+        if inv_mass[i] != 0:
+            X[i] = x
+            Y[i] = y
+            Z[i] = z
+            VX[i] = vx
+            VY[i] = vy
+            VZ[i] = vz
 
 
 @twin
-def explicit_free(xs, vs, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu, v_rest,
-                  dt, n_steps, symplectic):
-    """Advance every free particle ``n_steps`` steps of size ``dt``.
+def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu,
+                  v_rest, dt, n_steps, symplectic, drag):
+    """Advance every particle ``n_steps`` steps of size ``dt``, in place.
 
-    Forward Euler (``symplectic=False``): ``x += dt v; v += dt a``, both from
-    the start-of-step state.  Symplectic Euler: ``v += dt a; x += dt v``.
-    ``a = (m g - k v) / m``; then the planes, as in ``collisions.planes``.
-    Pinned particles (inv_mass = 0, v = 0) do not move and are skipped.
+    Parameters
+    ----------
+    X, Y, Z, VX, VY, VZ : ndarray, shape (N,)
+        Position [m] and velocity [m/s] components (rows of the (3, N)
+        state), of the scene's dtype.
+    mass, inv_mass : ndarray, shape (N,)
+        [kg] and [1/kg]; pinned particles have inv_mass 0 (and v = 0).
+    gx, gy, gz : float
+        Gravity [m/s^2].
+    k : float
+        Drag coefficient [kg/s], used only when ``drag``.
+    pp, pn : ndarray, shape (P, 3); kr, mu : ndarray, shape (P,)
+        Planes (point, unit normal, restitution, friction), P >= 0.
+    v_rest : float
+        Resting-contact speed [m/s] (see ``collisions.collide_one``).
+    dt : float
+        Step [s].
+    n_steps : int
+    symplectic : bool
+        False: forward Euler ``x += dt v; v += dt a`` from the start-of-step
+        state; True: symplectic Euler ``v += dt a; x += dt v``.
+    drag : bool
+        Whether the scene has drag (without it no ``- k v`` is computed,
+        exactly as the generic path computes none).
     """
+    n = X.shape[0]
     n_planes = pp.shape[0]
-    for i in prange(xs.shape[1]):
-        w = inv_mass[i]
-        if w == 0:
-            continue
-        m = mass[i]
-        x = xs[0, i]
-        y = xs[1, i]
-        z = xs[2, i]
-        vx = vs[0, i]
-        vy = vs[1, i]
-        vz = vs[2, i]
+    blocks = (n + BLOCK - 1) // BLOCK
+    # The first plane's contact test runs inside the integration loop.
+    zero = dt - dt
+    p0x = p0y = p0z = n0x = n0y = n0z = zero
+    if n_planes > 0:
+        p0x = pp[0, 0]
+        p0y = pp[0, 1]
+        p0z = pp[0, 2]
+        n0x = pn[0, 0]
+        n0y = pn[0, 1]
+        n0z = pn[0, 2]
+    for b in prange(blocks):
+        lo = b * BLOCK
+        hi = min(lo + BLOCK, n)
+        x = X[lo:hi]
+        y = Y[lo:hi]
+        z = Z[lo:hi]
+        vx = VX[lo:hi]
+        vy = VY[lo:hi]
+        vz = VZ[lo:hi]
+        m = mass[lo:hi]
+        w = inv_mass[lo:hi]
         for _ in range(n_steps):
-            ax = (m * gx - k * vx) * w
-            ay = (m * gy - k * vy) * w
-            az = (m * gz - k * vz) * w
-            if symplectic:
-                vx += dt * ax
-                vy += dt * ay
-                vz += dt * az
-                x += dt * vx
-                y += dt * vy
-                z += dt * vz
-            else:
-                x += dt * vx
-                y += dt * vy
-                z += dt * vz
-                vx += dt * ax
-                vy += dt * ay
-                vz += dt * az
-            if n_planes:
-                x, y, z, vx, vy, vz = collide_all(x, y, z, vx, vy, vz, pp, pn, kr, mu, v_rest)
-        xs[0, i] = x
-        xs[1, i] = y
-        xs[2, i] = z
-        vs[0, i] = vx
-        vs[1, i] = vy
-        vs[2, i] = vz
+            hits = _integrate(x, y, z, vx, vy, vz, m, w, gx, gy, gz, k, dt, symplectic, drag,
+                              n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)
+            for p in range(n_planes):
+                px = pp[p, 0]
+                py = pp[p, 1]
+                pz = pp[p, 2]
+                nx = pn[p, 0]
+                ny = pn[p, 1]
+                nz = pn[p, 2]
+                if p > 0:
+                    hits = _touching(x, y, z, w, px, py, pz, nx, ny, nz)
+                if hits:
+                    _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz,
+                                   kr[p], mu[p], v_rest)

@@ -1,0 +1,120 @@
+"""The time-fused explicit kernels against the generic step-by-step path.
+
+The fused path must give the same values (``np.array_equal``) as taking the
+same steps one at a time through ``plan.derivative``, the integrator's
+``step`` and ``plan.after_step``: for each fused method, with and without
+drag, with 0, 1 and several planes (one tilted), with pins, in float32 and
+float64, with the serial and the parallel kernels.
+"""
+
+import numpy as np
+import pytest
+
+import fastparticles as fp
+from fastparticles import _jit, integrators
+from fastparticles.kernels import fused
+
+FUSED = [m for m in integrators.names() if integrators.get(m).fused_flag is not None]
+
+PLANES = {
+    0: [],
+    1: [fp.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.5, friction=0.3)],
+    3: [fp.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.5, friction=0.3),
+        fp.Plane(point=(-0.2, 0, 0), normal=(1, 0, 0.3), restitution=0.9, friction=0.0),
+        fp.Plane(point=(1.2, 0, 0), normal=(-1, 0.2, 0), restitution=0.0, friction=1.0)],
+}
+
+
+def make_scene(dtype, n, drag, planes, pins, gravity=True):
+    rng = np.random.default_rng(7)
+    s = fp.Scene(dtype=dtype)
+    x = rng.random((n, 3)) * [1.4, 1.0, 0.6] - [0.2, 0, 0]
+    if pins:  # some pinned particles sit below the ground: planes leave them there
+        x[0:n:74, 2] = -0.05
+    v = rng.normal(size=(n, 3)) * [1.0, 1.0, 2.0]
+    s.add_particles(x, v=v, mass=rng.uniform(0.5, 2.0, n))
+    if gravity:
+        s.add(fp.Gravity((0.3, 0.0, -9.81)))
+    if drag:
+        s.add(fp.Drag(k=0.7))
+    for p in PLANES[planes]:
+        s.add(p)
+    if pins:
+        s.pin(np.arange(0, n, 37))
+    return s
+
+
+def generic(scene, method, dt, n):
+    """The same steps, one at a time, through the generic path."""
+    plan = scene.plan(method)
+    st = scene._state
+    integ = integrators.get(method)
+    t0 = st.t
+    for i in range(n):
+        plan.before_step(st.xs, st.vs)
+        integ.step(plan, st, t0 + i * dt, dt)
+        plan.after_step(st.xs, st.vs, dt)
+    st.t = t0 + n * dt
+
+
+@pytest.fixture(params=["serial", "parallel"])
+def kernels(request, monkeypatch):
+    monkeypatch.setattr(_jit, "PARALLEL_MIN", 0 if request.param == "parallel" else 10**12)
+    return request.param
+
+
+@pytest.mark.parametrize("method", FUSED)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("drag", [False, True])
+@pytest.mark.parametrize("planes", [0, 1, 3])
+@pytest.mark.parametrize("pins", [False, True])
+def test_fused_equals_generic(kernels, method, dtype, drag, planes, pins):
+    # 1300 particles: two full cache blocks and a partial one.
+    n, dt, steps = 1300, 5e-3, 120
+    a = make_scene(dtype, n, drag, planes, pins)
+    b = make_scene(dtype, n, drag, planes, pins)
+    assert a.plan(method).stages[-1] == f"fused_{method}"
+    a.step(dt, n=steps, method=method)
+    generic(b, method, dt, steps)
+    assert a.x.dtype == dtype and a.v.dtype == dtype
+    assert np.array_equal(a.x, b.x)
+    assert np.array_equal(a.v, b.v)
+    assert a.t == b.t
+    if planes:  # the scene exercised contacts: some particles rest on the ground
+        assert np.any(np.abs(a.x[:, 2]) < 1e-6)
+    if pins:
+        x0 = make_scene(dtype, n, drag, planes, pins).x
+        assert np.array_equal(a.x[a.pinned], x0[a.pinned])
+
+
+@pytest.mark.parametrize("method", FUSED)
+def test_fused_without_gravity(method):
+    a = make_scene(np.float64, 600, True, 1, False, gravity=False)
+    b = make_scene(np.float64, 600, True, 1, False, gravity=False)
+    a.step(1e-2, n=50, method=method)
+    generic(b, method, 1e-2, 50)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("method,parity", [("euler", -1), ("symplectic_euler", 1)])
+def test_fused_free_fall_closed_form(dtype, method, parity):
+    # x_n = x0 + n h v0 + G h^2 n(n +- 1)/2 (NUMERICS.md), for every particle.
+    rng = np.random.default_rng(3)
+    n, h, steps = 700, 1e-3, 200
+    x0 = rng.random((n, 3))
+    v0 = rng.normal(size=(n, 3))
+    g = np.array([0.5, -1.0, -9.81])
+    s = fp.Scene(dtype=dtype)
+    s.add_particles(x0, v=v0, mass=2.0)
+    s.add(fp.Gravity(g))
+    s.step(h, n=steps, method=method)
+    expect = x0 + steps * h * v0 + g * h * h * steps * (steps + parity) / 2
+    tol = 1e-10 if dtype == np.float64 else 2e-4
+    np.testing.assert_allclose(s.x, expect, rtol=0, atol=tol)
+    np.testing.assert_allclose(s.v, v0 + steps * h * g, rtol=0, atol=tol * 10)
+
+
+def test_block_size_is_cache_sized():
+    # The kernel's speed depends on a block of 8 rows staying in L1.
+    assert 8 * fused.BLOCK * 8 <= 48 * 1024
