@@ -118,3 +118,90 @@ def test_fused_free_fall_closed_form(dtype, method, parity):
 def test_block_size_is_cache_sized():
     # The kernel's speed depends on a block of 8 rows staying in L1.
     assert 8 * fused.BLOCK * 8 <= 48 * 1024
+
+
+# -- coupled particles: one-pass derivative and one-pass update + planes -----
+
+def cloth_scene(dtype, drag=True, planes=1, uniform=True, shape=(23, 31)):
+    from fastparticles import builders
+
+    s = fp.Scene(dtype=dtype)
+    x, structural, shear, corners = builders.cloth(shape, spacing=0.05, origin=(0, 0, 0.02))
+    rng = np.random.default_rng(11)
+    x = x + rng.normal(scale=0.01, size=x.shape)
+    s.add_particles(x, v=rng.normal(scale=0.3, size=x.shape) - [0, 0, 0.5],
+                    mass=rng.uniform(0.01, 0.03, x.shape[0]))
+    ks = 200.0 if uniform else rng.uniform(100, 300, structural.shape[0])
+    s.add(fp.Springs(structural, ks=ks, kd=0.05))
+    s.add(fp.Springs(shear, ks=50.0, kd=0.02, rest=0.06))
+    s.pin(corners[:2])
+    s.add(fp.Gravity((0.0, 0.0, -9.81)))
+    if drag:
+        s.add(fp.Drag(k=0.001))
+    for p in PLANES[planes]:
+        s.add(p)
+    return s
+
+
+def generic_stages(scene, method, dt, n):
+    """The generic path with the derivative as separate stages."""
+    plan = scene.plan(method)
+    plan.derivative = plan.derivative_stages
+    generic(scene, method, dt, n)
+
+
+def naive_derivative(scene):
+    """Plain NumPy: gravity, drag and springs with np.add.at, then f/m."""
+    plan = scene.plan()
+    x = scene.x.astype(np.float64)
+    v = scene.v.astype(np.float64)
+    m = scene.mass.astype(np.float64)
+    f = np.zeros_like(x)
+    if plan.gravity is not None:
+        f += m[:, None] * np.array(plan.gravity, np.float64)
+    if plan.drag is not None:
+        f -= float(plan.drag) * v
+    s = plan.springs
+    a, b = s.a, s.b
+    l = x[a] - x[b]
+    length = np.linalg.norm(l, axis=1)
+    dv = v[a] - v[b]
+    mag = s.ks * (length - s.rest) + s.kd * np.sum(dv * l, axis=1) / length
+    fa = -(mag / length)[:, None] * l
+    np.add.at(f, a, fa)
+    np.add.at(f, b, -fa)
+    return f, f * scene.inv_mass.astype(np.float64)[:, None]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("drag", [False, True])
+@pytest.mark.parametrize("uniform", [False, True])
+def test_one_pass_derivative(kernels, dtype, drag, uniform):
+    s = cloth_scene(dtype, drag=drag, uniform=uniform)
+    plan = s.plan()
+    st = s._state
+    f1, a1 = np.zeros_like(st.xs), np.zeros_like(st.xs)
+    f2, a2 = np.zeros_like(st.xs), np.zeros_like(st.xs)
+    plan.derivative(st.xs, st.vs, 0.0, f1, a1)
+    plan.derivative_stages(st.xs, st.vs, 0.0, f2, a2)
+    assert f1.dtype == dtype and a1.dtype == dtype
+    assert np.array_equal(f1, f2) and np.array_equal(a1, a2)
+    f_ref, a_ref = naive_derivative(s)
+    tol = 1e-9 if dtype == np.float64 else 2e-3
+    scale = np.abs(f_ref).max()
+    np.testing.assert_allclose(f1.T, f_ref, rtol=0, atol=tol * scale)
+    np.testing.assert_allclose(a1.T, a_ref, rtol=0, atol=tol * np.abs(a_ref).max())
+
+
+@pytest.mark.parametrize("method", FUSED)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("planes", [0, 1, 3])
+def test_coupled_step_equals_generic(kernels, method, dtype, planes):
+    a = cloth_scene(dtype, planes=planes)
+    b = cloth_scene(dtype, planes=planes)
+    a.step(5e-4, n=150, method=method)
+    generic_stages(b, method, 5e-4, 150)
+    assert a.x.dtype == dtype
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+    if planes:
+        assert np.any(a.x[:, 2] <= 1e-6)  # the cloth reached the ground

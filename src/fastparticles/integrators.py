@@ -40,6 +40,10 @@ class Integrator:
         if self.fused_with(plan):
             plan.before_step(state.xs, state.vs)
             self._fused(plan, state, dt, n)
+        elif self.fused_flag is not None:
+            for i in range(n):
+                plan.before_step(state.xs, state.vs)
+                self._step_fused(plan, state, t0 + i * dt, dt)
         else:
             for i in range(n):
                 plan.before_step(state.xs, state.vs)
@@ -53,6 +57,18 @@ class Integrator:
         kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
                *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
                self.fused_flag, plan.drag is not None)
+
+
+    def _step_fused(self, plan, state, t, dt):
+        # Coupled particles: the derivative, then update and planes in one
+        # pass (kernels.fused.explicit_update): the same operations as
+        # step() + plan.after_step().
+        a = state.scratch("a")
+        plan.derivative(state.xs, state.vs, t, state.f, a)
+        kernel = kfused.explicit_update.pick(plan.n)
+        xs, vs = state.xs, state.vs
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], plan.inv_mass,
+               *plan.free_params()[4:], plan.v_rest(dt), plan.dtype.type(dt), self.fused_flag)
 
 
 def register(cls):

@@ -36,6 +36,29 @@ class _Springs:
         self.ptr = np.zeros(model.n + 1, np.int64)
         np.cumsum(np.bincount(ends, minlength=model.n), out=self.ptr[1:])
         self.fs = np.zeros((3, self.count), dtype)
+        # For the one-pass kernel (forces.derivative_springs): per incidence
+        # the other end, the rest length and an index into small (ks, kd)
+        # tables, so a step streams 13 bytes per incidence (float64) and
+        # writes no per-spring array.
+        idx = np.int32 if model.n < 2**31 else np.int64
+        other = np.concatenate([self.b, self.a])[order]
+        self.other = np.ascontiguousarray(other.astype(idx))
+        self.rest_inc = np.ascontiguousarray(self.rest[self.spring])
+        self.ks_t, self.kd_t, cls = self._tables(sets, dtype)
+        self.cls = np.ascontiguousarray(cls[self.spring])
+
+    def _tables(self, sets, dtype):
+        # One (ks, kd) class per spring set with uniform parameters; otherwise
+        # one class per spring.
+        if all(np.all(s[1] == s[1][0]) and np.all(s[2] == s[2][0]) for s in sets if len(s[0])):
+            live = [s for s in sets if len(s[0])]
+            ks = np.array([s[1][0] for s in live], dtype)
+            kd = np.array([s[2][0] for s in live], dtype)
+            cls = np.concatenate([np.full(len(s[0]), c) for c, s in enumerate(live)])
+        else:
+            ks, kd, cls = self.ks, self.kd, np.arange(self.count)
+        small = np.uint8 if ks.shape[0] <= 256 else np.int32
+        return np.ascontiguousarray(ks), np.ascontiguousarray(kd), cls.astype(small)
 
 
 class _Planes:
@@ -82,6 +105,7 @@ class Plan:
         if self.springs is not None:
             self._spring_forces = kf.spring_forces.pick(self.springs.count)
             self._spring_gather = kf.spring_gather.pick(n)
+            self._springs_one_pass = kf.derivative_springs.pick(n)
 
     # -- what runs ---------------------------------------------------------
     @property
@@ -153,7 +177,25 @@ class Plan:
     # -- the launches --------------------------------------------------------
     def derivative(self, xs, vs, t, f, a):
         """The notes' derivative evaluation at state (xs, vs, t): clear ``f``,
-        let every force present add into it, gather ``a = f / m``."""
+        let every force present add into it, gather ``a = f / m``.
+
+        With springs and no force fields this is one pass over the particles
+        (``forces.derivative_springs``), with the same bits as the stages.
+        """
+        if self.springs is not None and not self.fields:
+            s = self.springs
+            zero = self.dtype.type(0)
+            gx, gy, gz = self.gravity if self.gravity is not None else (zero, zero, zero)
+            k = self.drag if self.drag is not None else zero
+            self._springs_one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, k,
+                                   self.drag is not None, s.ptr, s.other, s.rest_inc, s.cls,
+                                   s.ks_t, s.kd_t, f, a)
+            return
+        self.derivative_stages(xs, vs, t, f, a)
+
+    def derivative_stages(self, xs, vs, t, f, a):
+        """The derivative as separate stages, one kernel per force (the
+        reference that the one-pass kernels are tested against)."""
         self._clear(f)
         if self.gravity is not None:
             gx, gy, gz = self.gravity

@@ -157,15 +157,95 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
         for _ in range(n_steps):
             hits = _integrate(x, y, z, vx, vy, vz, m, w, gx, gy, gz, k, dt, symplectic, drag,
                               n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)
-            for p in range(n_planes):
-                px = pp[p, 0]
-                py = pp[p, 1]
-                pz = pp[p, 2]
-                nx = pn[p, 0]
-                ny = pn[p, 1]
-                nz = pn[p, 2]
-                if p > 0:
-                    hits = _touching(x, y, z, w, px, py, pz, nx, ny, nz)
-                if hits:
-                    _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz,
-                                   kr[p], mu[p], v_rest)
+            _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits)
+
+
+@jit
+def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits0):
+    """Every plane, in order, against one block; ``hits0`` is the first
+    plane's contact count, already taken by the integration loop."""
+    for p in range(pp.shape[0]):
+        px = pp[p, 0]
+        py = pp[p, 1]
+        pz = pp[p, 2]
+        nx = pn[p, 0]
+        ny = pn[p, 1]
+        nz = pn[p, 2]
+        hits = hits0
+        if p > 0:
+            hits = _touching(x, y, z, w, px, py, pz, nx, ny, nz)
+        if hits:
+            _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz, kr[p], mu[p], v_rest)
+
+
+@jit
+def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
+            test, px, py, pz, nx, ny, nz):
+    """One explicit step of one block from a given acceleration, as the
+    generic path's two ``axpy`` calls; returns the first plane's contact
+    count when ``test`` (see ``_integrate``)."""
+    hits = 0
+    for i in range(X.shape[0]):
+        vx = VX[i]
+        vy = VY[i]
+        vz = VZ[i]
+        if symplectic:
+            vx = vx + dt * AX[i]
+            vy = vy + dt * AY[i]
+            vz = vz + dt * AZ[i]
+            x = X[i] + dt * vx
+            y = Y[i] + dt * vy
+            z = Z[i] + dt * vz
+        else:
+            x = X[i] + dt * vx
+            y = Y[i] + dt * vy
+            z = Z[i] + dt * vz
+            vx = vx + dt * AX[i]
+            vy = vy + dt * AY[i]
+            vz = vz + dt * AZ[i]
+        X[i] = x
+        Y[i] = y
+        Z[i] = z
+        VX[i] = vx
+        VY[i] = vy
+        VZ[i] = vz
+        if test:
+            d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+            hits += (d <= 0) & (inv_mass[i] != 0)
+    return hits
+
+
+@twin
+def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, pp, pn, kr, mu, v_rest, dt,
+                    symplectic):
+    """One explicit step from the acceleration ``AX, AY, AZ`` (N,) [m/s^2]
+    and the plane collisions, in one pass: the update of forward or
+    symplectic Euler followed by ``collisions.planes``, same operations.
+    Used when particles are coupled (springs), so time cannot be fused.
+    Other arguments as for :func:`explicit_free`.
+    """
+    n = X.shape[0]
+    n_planes = pp.shape[0]
+    blocks = (n + BLOCK - 1) // BLOCK
+    zero = dt - dt
+    p0x = p0y = p0z = n0x = n0y = n0z = zero
+    if n_planes > 0:
+        p0x = pp[0, 0]
+        p0y = pp[0, 1]
+        p0z = pp[0, 2]
+        n0x = pn[0, 0]
+        n0y = pn[0, 1]
+        n0z = pn[0, 2]
+    for b in prange(blocks):
+        lo = b * BLOCK
+        hi = min(lo + BLOCK, n)
+        x = X[lo:hi]
+        y = Y[lo:hi]
+        z = Z[lo:hi]
+        vx = VX[lo:hi]
+        vy = VY[lo:hi]
+        vz = VZ[lo:hi]
+        w = inv_mass[lo:hi]
+        hits = _update(x, y, z, vx, vy, vz, AX[lo:hi], AY[lo:hi], AZ[lo:hi], w, dt, symplectic,
+                       n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)
+        _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits)
