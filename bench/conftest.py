@@ -1,0 +1,69 @@
+"""Shared pieces of the benchmark suite.
+
+Tiers: ``-m quick`` is the CI smoke test (small sizes, well under a minute);
+without ``-m`` the full suite runs.  Each benchmark stores in ``extra_info``
+the scene, N, method, dtype, ``particle_steps_per_s`` and, where a kernel's
+memory traffic is known, ``fraction_of_bound`` against a triad of the same
+working-set size, measured in the same run.
+"""
+
+import os
+import subprocess
+
+import numba
+import pytest
+
+from . import triad
+
+_BW = {}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "quick: the CI smoke tier of the benchmarks")
+    config.addinivalue_line("markers", "full: sizes only the full suite runs")
+
+
+def bandwidth(nbytes):
+    """Triad bandwidth [B/s] for a working set of about ``nbytes`` (at least
+    the 4 MiB L2), measured once per size in this run."""
+    key = max(int(nbytes), 4 << 20)
+    if key not in _BW:
+        _BW[key] = triad.bandwidth(n=key // 24, repeats=5 if key > 1 << 30 else 20)
+    return _BW[key]
+
+
+def machine():
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        model = next(line.split(":", 1)[1].strip() for line in out.splitlines()
+                     if line.startswith("Model name"))
+    except Exception:
+        model = "unknown"
+    return {"cpu": model, "cpus": os.cpu_count(), "threads": numba.get_num_threads(),
+            "load_1min": os.getloadavg()[0]}
+
+
+def run_bench(benchmark, fn, *, particles, steps, rounds, info, traffic=None):
+    """Time ``fn()`` (one call = ``steps`` steps of ``particles``) and
+    record rates.  ``traffic``: bytes moved per particle-step, STREAM's
+    counting, when known; then the triad of the same size gives the bound."""
+    fn()  # warm: loads or compiles the kernels, touches the pages
+    benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=0)
+    best = benchmark.stats.stats.min
+    rate = particles * steps / best
+    benchmark.extra_info.update(info)
+    benchmark.extra_info.update(particles=particles, steps_per_call=steps,
+                                particle_steps_per_s=rate, load_1min=os.getloadavg()[0])
+    if traffic is not None and traffic * particles >= 64 << 20:
+        # Only where the working set is far beyond the 4 MiB L2: below that
+        # the step is bound by launch overhead and caches, not by memory.
+        bw = bandwidth(traffic * particles)
+        benchmark.extra_info.update(bytes_per_particle_step=traffic, triad_bytes_per_s=bw,
+                                    bound_particle_steps_per_s=bw / traffic,
+                                    fraction_of_bound=rate * traffic / bw)
+    return rate
+
+
+@pytest.fixture(scope="session")
+def machine_info():
+    return machine()
