@@ -11,8 +11,9 @@ from .integrators import names as methods
 from .planes import Plane
 from .scene import Scene
 from .trajectory import Energy, Trajectory
+from .tracers import Tracers
 
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
-           "Trajectory", "Energy", "InstabilityError", "methods", "__version__"]
+           "Trajectory", "Energy", "Tracers", "InstabilityError", "methods", "__version__"]

@@ -1,36 +1,124 @@
-"""The method registry: each integrator written once, against the plan's
-derivative interface (state in, acceleration out).
+"""The method registry: each integrator written once, against a derivative
+interface (state in, derivative out).
 
-An integrator never computes a force: it calls ``plan.derivative`` and
-updates the state.  ``plan.before_step`` (pins) and ``plan.after_step``
-(planes) wrap every step of every method.  Explicit methods that have a
-fused kernel use it when the plan says particles are independent; the fused
-kernel does the same arithmetic as the generic step.
+An integrator never computes a force.  It steps a *system*, an object with
+
+- ``n``, ``dtype``, ``rows`` (values per particle in the flat state ``y``:
+  6 for particles ``[x; v]``, 3 for tracers ``[x]``), ``second_order``;
+- ``pack(state, y)`` / ``unpack(y, state)``: state <-> ``y`` of shape
+  (rows, n);
+- ``rhs(t, y, dy)``: ``dy = F(y, t)``, the notes' derivative;
+- ``before_step(state)`` (pins), ``after_step(state, dt)`` (planes), and
+  ``alters_state`` (whether ``after_step`` may change the state);
+- for second-order systems only: ``accel(xs, vs, t, a)``, the acceleration.
+
+:class:`ParticleSystem` gives a scene's ``Plan`` this interface (its
+``derivative`` is the one force routine); ``tracers.FieldSystem`` gives it
+to a flow field.  ``advance(plan, state, dt, n)`` accepts either a Plan or
+a system.  Explicit Euler methods with a fused kernel use it when the plan
+says particles are independent; the fused kernel does the same arithmetic
+as the generic step.
 """
 
-from .kernels import fused as kfused
-from .kernels import linalg
+import numpy as np
 
-__all__ = ["Integrator", "register", "get", "names"]
+from .errors import InstabilityError
+from .kernels import fused as kfused
+from .kernels import implicit as kimp
+from .kernels import linalg
+from .kernels import rk as krk
+
+__all__ = ["Integrator", "ExplicitRK", "ParticleSystem", "register", "get", "names",
+           "as_system"]
 
 _REGISTRY = {}
 
 
+# -- the derivative interface for particles ------------------------------------
+class ParticleSystem:
+    """A scene's plan as a first-order system ``y = [x; v]``,
+    ``F(y, t) = [v; f(x, v, t) / m]``, with ``plan.derivative`` as the only
+    force code.  ``f`` is the (3, N) force accumulator it writes into."""
+
+    rows = 6
+    second_order = True
+
+    def __init__(self, plan, f):
+        self.plan = plan
+        self.n = plan.n
+        self.dtype = plan.dtype
+        self.f = f
+        self.alters_state = plan.planes is not None
+        s = plan.springs
+        # Forces that read v: the Verlet step evaluates them at a predicted v.
+        self.velocity_dependent = bool(plan.drag is not None or plan.fields or (
+            s is not None and np.any(s.kd != 0)))
+
+    def pack(self, state, y):
+        y[:3] = state.xs
+        y[3:] = state.vs
+
+    def unpack(self, y, state):
+        state.xs[...] = y[:3]
+        state.vs[...] = y[3:]
+
+    def rhs(self, t, y, dy):
+        dy[:3] = y[3:]
+        self.plan.derivative(y[:3], y[3:], t, self.f, dy[3:])
+
+    def accel(self, xs, vs, t, a):
+        self.plan.derivative(xs, vs, t, self.f, a)
+
+    def before_step(self, state):
+        self.plan.before_step(state.xs, state.vs)
+
+    def after_step(self, state, dt):
+        self.plan.after_step(state.xs, state.vs, dt)
+
+
+def as_system(plan, state):
+    """``plan`` itself when it already is a system, else its ParticleSystem."""
+    if hasattr(plan, "rhs"):
+        return plan
+    return ParticleSystem(plan, state.f)
+
+
+# -- the registry -----------------------------------------------------------------
 class Integrator:
-    """Base class: ``step`` advances the state by one step of ``dt``."""
+    """Base class: ``step`` advances the state by one step of ``dt``.
+
+    Attributes
+    ----------
+    name : str
+        Registry key.
+    order : int
+        Global order of accuracy.
+    adaptive : bool
+        True for methods that choose their own step (``advance_to``).
+    first_order_ok : bool
+        Whether the method can step a first-order system such as tracers.
+    """
 
     name = ""
     order = 0
+    adaptive = False
+    first_order_ok = True
     #: For fused explicit methods: the ``symplectic`` flag of
     #: ``kernels.fused.explicit_free``; None when there is no fused kernel.
     fused_flag = None
 
-    def step(self, plan, state, t, dt):  # pragma: no cover - abstract
+    def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError
 
     def fused_with(self, plan):
         """Whether this method runs as one fused pass for this plan."""
-        return self.fused_flag is not None and plan.independent
+        return self.fused_flag is not None and bool(getattr(plan, "independent", False))
+
+    def check_system(self, system):
+        if not (self.first_order_ok or system.second_order):
+            ok = ", ".join(n for n in names() if _REGISTRY[n].first_order_ok)
+            raise ValueError(f"method: {self.name!r} needs particles with mass (x and v); "
+                             f"for tracers use one of {ok}")
 
     def advance(self, plan, state, dt, n):
         """Take ``n`` steps of ``dt``; ``state.t`` ends at ``t0 + n dt``."""
@@ -41,11 +129,17 @@ class Integrator:
             plan.before_step(state.xs, state.vs)
             self._fused(plan, state, dt, n)
         else:
+            system = as_system(plan, state)
+            self.check_system(system)
+            self._begin(system, state)
             for i in range(n):
-                plan.before_step(state.xs, state.vs)
-                self.step(plan, state, t0 + i * dt, dt)
-                plan.after_step(state.xs, state.vs, dt)
+                system.before_step(state)
+                self.step(system, state, t0 + i * dt, dt)
+                system.after_step(state, dt)
         state.t = t0 + n * dt
+
+    def _begin(self, system, state):
+        """Called once before a run of steps (methods with caches reset them)."""
 
     def _fused(self, plan, state, dt, n):
         kernel = kfused.explicit_free.pick(plan.n)
@@ -81,38 +175,379 @@ def _flat(a):
     return a.reshape(-1)
 
 
+class _Stages:
+    """Work arrays of an explicit Runge-Kutta step, as flat and (rows, n)
+    views, kept on the state between steps."""
+
+    def __init__(self, system, state, name, count):
+        shape = (system.rows, system.n)
+        self.y0 = state.work(name + ".y0", shape)
+        self.y = state.work(name + ".y", shape)
+        self.k = state.work(name + ".k", (count,) + shape)
+        self.y0f = _flat(self.y0)
+        self.yf = _flat(self.y)
+        self.kf = self.k.reshape(count, -1)
+
+
+class ExplicitRK(Integrator):
+    """An explicit Runge-Kutta method given by its Butcher tableau
+    (``A`` strictly lower triangular, weights ``b``, nodes ``c``).
+
+    One derivative evaluation per stage; ``y1 = y0 + h sum_i b_i k_i``."""
+
+    A = ()
+    b = ()
+    c = ()
+
+    def __init__(self):
+        self._tab = {}
+
+    def tableau(self, dtype):
+        t = self._tab.get(dtype)
+        if t is None:
+            s = len(self.b)
+            A = np.zeros((s, s), dtype)
+            for i, row in enumerate(self.A):
+                A[i, :len(row)] = row
+            t = self._tab[dtype] = (A, np.array(self.b, dtype), [float(x) for x in self.c])
+        return t
+
+    def step(self, system, state, t, dt):
+        A, b, c = self.tableau(system.dtype)
+        s = b.shape[0]
+        w = _Stages(system, state, self.name, s)
+        h = system.dtype.type(dt)
+        combine = krk.combine.pick(system.n)
+        system.pack(state, w.y0)
+        for i in range(s):
+            if i == 0:
+                system.rhs(t, w.y0, w.k[0])
+            else:
+                combine(w.y0f, h, w.kf, A[i], i, w.yf)
+                system.rhs(t + c[i] * dt, w.y, w.k[i])
+        combine(w.y0f, h, w.kf, b, s, w.yf)
+        system.unpack(w.y, state)
+
+
 @register
-class ForwardEuler(Integrator):
+class ForwardEuler(ExplicitRK):
     """Forward Euler, as in the notes: ``x += dt v; v += dt f(x, v, t)/m``,
-    both from the state at the start of the step.  Order 1."""
+    both from the state at the start of the step (``y += dt F(y, t)``).
+    Order 1."""
 
     name = "euler"
     order = 1
     fused_flag = False
-
-    def step(self, plan, state, t, dt):
-        a = state.scratch("a")
-        plan.derivative(state.xs, state.vs, t, state.f, a)
-        ty = plan.dtype.type
-        axpy = linalg.axpy.pick(plan.n)
-        axpy(ty(dt), _flat(state.vs), _flat(state.xs))
-        axpy(ty(dt), _flat(a), _flat(state.vs))
+    b = (1.0,)
+    c = (0.0,)
 
 
 @register
 class SymplecticEuler(Integrator):
     """Semi-implicit (symplectic) Euler: ``v += dt a(x, v, t); x += dt v``
     with the new velocity.  Order 1; stable for an undamped oscillator
-    while ``omega dt < 2``."""
+    while ``omega dt < 2``.  Particles only."""
 
     name = "symplectic_euler"
     order = 1
     fused_flag = True
+    first_order_ok = False
 
-    def step(self, plan, state, t, dt):
+    def step(self, system, state, t, dt):
         a = state.scratch("a")
-        plan.derivative(state.xs, state.vs, t, state.f, a)
-        ty = plan.dtype.type
-        axpy = linalg.axpy.pick(plan.n)
+        system.accel(state.xs, state.vs, t, a)
+        ty = system.dtype.type
+        axpy = linalg.axpy.pick(system.n)
         axpy(ty(dt), _flat(a), _flat(state.vs))
         axpy(ty(dt), _flat(state.vs), _flat(state.xs))
+
+
+@register
+class Midpoint(ExplicitRK):
+    """Explicit midpoint (RK2): ``y1 = y0 + h F(y0 + h/2 F(y0, t), t + h/2)``.
+    Order 2; slowly unstable on an undamped oscillator (``|R|^2 = 1 + y^4/4``)."""
+
+    name = "midpoint"
+    order = 2
+    A = ((), (0.5,))
+    b = (0.0, 1.0)
+    c = (0.0, 0.5)
+
+
+@register
+class RK4(ExplicitRK):
+    """The classic fourth-order Runge-Kutta method (weights 1/6, 1/3, 1/3,
+    1/6).  Order 4; stable on an undamped oscillator for ``omega h <= 2 sqrt 2``."""
+
+    name = "rk4"
+    order = 4
+    A = ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0))
+    b = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+    c = (0.0, 0.5, 0.5, 1.0)
+
+
+@register
+class Verlet(Integrator):
+    """Velocity Verlet: ``vh = v0 + h/2 a0; x1 = x0 + h vh;
+    a1 = a(x1, vp, t + h); v1 = vh + h/2 a1``.  Order 2.  Particles only.
+
+    Velocity-dependent forces (drag, spring damping, force fields): ``a1``
+    needs ``v1``, which is not known yet.  The textbook choice ``vp = vh``
+    drops the method to first order in that case, so ``a1`` is evaluated at
+    the forward-Euler prediction ``vp = v0 + h a0`` (error O(h^2) in v, so
+    the step stays second order), and ``a0`` is evaluated afresh each step
+    (two force evaluations per step).  Forces that do not read v do not see
+    ``vp``: the method is then the symplectic, time-reversible velocity
+    Verlet, stable for ``omega h < 2``, and ``a1`` is reused as the next
+    step's ``a0`` (one evaluation per step) unless planes may have moved the
+    particles.
+    """
+
+    name = "verlet"
+    order = 2
+    first_order_ok = False
+    _fresh = False
+
+    def _begin(self, system, state):
+        self._fresh = False
+
+    def step(self, system, state, t, dt):
+        a = state.scratch("a")
+        vp = state.scratch("verlet.vp")
+        h = system.dtype.type(dt)
+        if not self._fresh:
+            system.accel(state.xs, state.vs, t, a)
+        krk.verlet_drift.pick(system.n)(state.xs, state.vs, a, h, vp)
+        system.accel(state.xs, vp, t + dt, a)
+        krk.verlet_kick.pick(system.n)(state.vs, a, h)
+        # a(x1) is the next a0 exactly when forces ignore v and nothing moves x.
+        self._fresh = not (system.velocity_dependent or system.alters_state)
+
+
+@register
+class DormandPrince(ExplicitRK):
+    """Adaptive Dormand-Prince 5(4) (the tableau of scipy's ``RK45``).
+
+    Error control as in NUMERICS.md: ``err = RMS(h sum (b5 - b4)_i k_i /
+    (atol + rtol max(|y0|, |y1|)))``; accept when ``err <= 1``; the next step
+    is ``h min(10, max(0.2, 0.9 err^(-1/5)))``, with no growth right after a
+    rejection; rejected steps are retried smaller.  The first step comes from
+    Hairer's starting-step heuristic; the step in use is ``state.h``, so it
+    survives between calls and in checkpoints.  First same as last: the last
+    stage of an accepted step is the next step's first, except after a
+    collision changed the state.  Steps are cut to land exactly on each
+    target time.
+    """
+
+    name = "rk45"
+    order = 5
+    adaptive = True
+    SAFETY = 0.9
+    FAC_MIN = 0.2
+    FAC_MAX = 10.0
+    c = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+    A = ((),
+         (1 / 5,),
+         (3 / 40, 9 / 40),
+         (44 / 45, -56 / 15, 32 / 9),
+         (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+         (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+         (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84))
+    b = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
+    b4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
+    E = tuple(x - y for x, y in zip(b, b4))
+
+    def step(self, system, state, t, dt):
+        """One fixed step of the fifth-order solution (no error control)."""
+        super().step(system, state, t, dt)
+
+    def advance(self, plan, state, dt, n, rtol=1e-6, atol=1e-9):
+        """Adaptive steps from ``state.t`` to exactly ``state.t + n dt``."""
+        if n == 0:
+            return (0, 0, 0)
+        return self.advance_to(plan, state, state.t + n * dt, rtol, atol)
+
+    def advance_to(self, plan, state, t_end, rtol=1e-6, atol=1e-9):
+        """Adaptive steps to land exactly on ``t_end`` [s].
+
+        Returns (accepted steps, rejected steps, derivative evaluations).
+        Raises :class:`InstabilityError`, leaving the state at the last
+        accepted step, when the step size underflows."""
+        system = as_system(plan, state)
+        t = state.t
+        if not t_end > t:
+            return (0, 0, 0)
+        A, b, _ = self.tableau(system.dtype)
+        E = self._tab.setdefault((system.dtype, "E"), np.array(self.E, np.float64))
+        c = self.c
+        w = _Stages(system, state, self.name, 7)
+        y1 = state.work(self.name + ".y1", w.y.shape)
+        y1f = _flat(y1)
+        combine = krk.combine.pick(system.n)
+        err_norm = krk.error_norm
+        ty = system.dtype.type
+        accepted = rejected = nfev = 0
+        system.before_step(state)
+        system.pack(state, w.y0)
+        system.rhs(t, w.y0, w.k[0])
+        nfev += 1
+        h = state.h
+        if h is None or not h > 0:
+            h = self._initial_step(system, w, t, t_end - t, rtol, atol)
+            nfev += 1
+        while t < t_end:
+            h_prop = h
+            last = t + 1.01 * h >= t_end  # no sliver step before t_end
+            if last:
+                h = t_end - t
+            min_h = 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end))
+            failed = False
+            while True:
+                if h < min_h:
+                    state.t = t
+                    raise InstabilityError(
+                        f"rk45: step size {h:.3g} s underflowed at t = {t!r} s (rtol={rtol}, "
+                        f"atol={atol}); the state is left at the last accepted step")
+                hh = ty(h)
+                for i in range(1, 7):
+                    combine(w.y0f, hh, w.kf, A[i], i, y1f if i == 6 else w.yf)
+                    system.rhs(t + c[i] * h, y1 if i == 6 else w.y, w.k[i])
+                nfev += 6
+                err = err_norm(w.y0f, y1f, w.kf, E, h, rtol, atol)
+                if err <= 1.0:
+                    break
+                rejected += 1
+                failed = True
+                fac = self.SAFETY * err ** -0.2 if np.isfinite(err) else self.FAC_MIN
+                h = h * max(self.FAC_MIN, min(1.0, fac))
+                last = False
+            accepted += 1
+            t = t_end if last else t + h
+            if err == 0:
+                fac = self.FAC_MAX
+            else:
+                fac = min(self.FAC_MAX, max(self.FAC_MIN, self.SAFETY * err ** -0.2))
+            if failed:
+                fac = min(1.0, fac)
+            h_next = h * fac
+            if last and h < h_prop:
+                h_next = max(h_next, h_prop)  # a step cut to land says little
+            system.unpack(y1, state)
+            state.t = t
+            system.after_step(state, h)
+            if system.alters_state:
+                system.before_step(state)
+                system.pack(state, w.y0)
+                system.rhs(t, w.y0, w.k[0])
+                nfev += 1
+            else:
+                w.y0[...] = y1
+                w.k[0] = w.k[6]
+            h = h_next
+            state.h = h
+        state.t = t_end
+        return (accepted, rejected, nfev)
+
+    def _initial_step(self, system, w, t0, span, rtol, atol):
+        """Hairer, Norsett & Wanner, *Solving ODEs I*, II.4: the starting step."""
+        y0f, f0f = w.y0f, w.kf[0]
+        d0 = krk.rms_scaled(y0f, y0f, rtol, atol)
+        d1 = krk.rms_scaled(f0f, y0f, rtol, atol)
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        h0 = min(h0, span)
+        one = np.ones(1, system.dtype)
+        krk.combine.pick(system.n)(y0f, system.dtype.type(h0), w.kf, one, 1, w.yf)
+        system.rhs(t0 + h0, w.y, w.k[1])
+        diff = w.kf[1] - w.kf[0]
+        d2 = krk.rms_scaled(diff, y0f, rtol, atol) / h0
+        if d1 <= 1e-15 and d2 <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** (1 / 5)
+        return min(100 * h0, h1, span)
+
+
+@register
+class ImplicitEuler(Integrator):
+    """Linearised backward Euler of Baraff & Witkin, *Large Steps in Cloth
+    Simulation* (1998): one Newton step of backward Euler per time step,
+
+        (M - h df/dv - h^2 df/dx) dv = h (f0 + h df/dx v0),
+        v1 = v0 + dv,  x1 = x0 + h v1,
+
+    with the spring and drag Jacobians (kernels.implicit), solved matrix-free
+    by Jacobi-preconditioned conjugate gradients; pinned particles are
+    filtered out of the solve.  Order 1, unconditionally stable for springs
+    and drag.  Gravity has no Jacobian; user force fields enter through
+    ``f0`` only (explicitly).  Particles only.
+
+    Attributes
+    ----------
+    cg_tol : float
+        Relative preconditioned residual at which CG stops (1e-10 in float64,
+        1e-5 in float32).
+    cg_max_iter : int or None
+        Iteration cap; None means ``max(100, 3 N)``.
+    last_iterations, last_residual
+        CG iterations and relative residual of the last step.
+    """
+
+    name = "implicit_euler"
+    order = 1
+    first_order_ok = False
+    cg_tol = None
+    cg_max_iter = None
+
+    def __init__(self):
+        self.last_iterations = 0
+        self.last_residual = 0.0
+
+    def step(self, system, state, t, dt):
+        plan = system.plan
+        n = plan.n
+        ty = plan.dtype.type
+        h = ty(dt)
+        a = state.scratch("a")
+        system.accel(state.xs, state.vs, t, a)  # fills system.f = f0
+        s = plan.springs
+        if s is not None:
+            m = s.count
+            sa, sb, ks, kd, rest = s.a, s.b, s.ks, s.kd, s.rest
+            ptr, spring, sign = s.ptr, s.spring, s.sign
+        else:
+            m = 0
+            sa = sb = np.zeros(0, np.int64)
+            ks = kd = rest = np.zeros(0, plan.dtype)
+            ptr = state.work("implicit.ptr0", (n + 1,), np.int64)
+            spring = np.zeros(0, np.int64)
+            sign = ks
+        u = state.work("implicit.u", (3, m))
+        cl = state.work("implicit.c", (m,))
+        if m:
+            kimp.spring_frames.pick(m)(state.xs, sa, sb, rest, u, cl)
+        kdrag = plan.drag if plan.drag is not None else ty(0)
+        names_ = ("dv", "r", "p", "q", "z", "dinv")
+        dv, r, p, q, z, dinv = (state.work("implicit." + k, (3, n)) for k in names_)
+        wsp = state.work("implicit.w", (3, m))
+        tol = self.cg_tol if self.cg_tol is not None else (
+            1e-10 if plan.dtype == np.float64 else 1e-5)
+        max_iter = self.cg_max_iter if self.cg_max_iter is not None else max(100, 3 * n)
+        it, res = kimp.cg_solve.pick(n)(plan.mass, plan.inv_mass, kdrag, h, system.f, state.vs,
+                                        sa, sb, ks, kd, u, cl, ptr, spring, sign,
+                                        float(tol), int(max_iter), dv, r, p, q, z, dinv, wsp)
+        self.last_iterations = it
+        self.last_residual = res
+        kimp.implicit_update.pick(n)(state.xs, state.vs, dv, h)
+
+
+# -- runs -------------------------------------------------------------------------
+def record_times(t0, t_end, dt, record_every):
+    """The times a run records after its start: every ``record_every * dt``
+    from ``t0``, as a fixed-step run of ``dt`` would, and ``t_end`` itself."""
+    if not t_end > t0:
+        return []
+    n_steps = int(round((t_end - t0) / dt))
+    if record_every is None:
+        return [t_end]
+    out = [t0 + j * dt for j in range(record_every, n_steps, record_every)]
+    return [t for t in out if t < t_end] + [t_end]

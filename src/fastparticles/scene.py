@@ -19,6 +19,12 @@ from .trajectory import Energy, Trajectory
 
 __all__ = ["Scene"]
 
+
+def _tolerances(rtol, atol):
+    rtol = _checks.scalar(rtol, "rtol", low=0.0, low_open=True, high=1.0)
+    atol = _checks.scalar(atol, "atol", low=0.0)
+    return rtol, atol
+
 _ADDABLE = (Gravity, Drag, Springs, ForceField, Plane)
 
 
@@ -214,23 +220,43 @@ class Scene:
             plan = self._plans[method] = Plan(self._model, method)
         return plan
 
-    def step(self, dt, n=1, method="euler"):
-        """Advance ``n`` fixed steps of ``dt`` [s] with ``method``."""
+    def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9):
+        """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
+
+        An adaptive method (``rk45``) instead steps from ``t`` to exactly
+        ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
+        ``atol`` (ignored by fixed-step methods).
+        """
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
         n = _checks.count(n, "n")
         integ = integrators.get(method)
-        integ.advance(self.plan(method), self._state, dt, n)
+        if integ.adaptive:
+            rtol, atol = _tolerances(rtol, atol)
+            integ.advance(self.plan(method), self._state, dt, n, rtol=rtol, atol=atol)
+        else:
+            integ.advance(self.plan(method), self._state, dt, n)
         return self
 
-    def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False):
+    def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
+            rtol=1e-6, atol=1e-9):
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
 
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
         start, every ``record_every`` steps, and at the end.
+
+        An adaptive method (``rk45``) chooses its own steps under ``rtol`` and
+        ``atol`` (relative and absolute error per step, Hairer's norm) and
+        lands exactly on ``t_end`` and on each recorded time, which are those
+        a fixed-step run of ``dt`` would record (``t + j record_every dt``);
+        without ``record_every`` it records the start and ``t_end``.  The
+        controller's step size is kept in the scene's state between runs.
+        ``Trajectory.steps`` counts accepted steps.
         """
         t_end = _checks.scalar(t_end, "t_end")
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
         integ = integrators.get(method)
+        if integ.adaptive:
+            rtol, atol = _tolerances(rtol, atol)
         if record_every is not None:
             record_every = _checks.count(record_every, "record_every", low=1)
         if not isinstance(record_v, (bool, np.bool_)):
@@ -241,6 +267,8 @@ class Scene:
         n_steps = int(round((t_end - st.t) / dt))
         every = record_every or max(n_steps, 1)
         chunks = [every] * (n_steps // every) + ([n_steps % every] if n_steps % every else [])
+        if integ.adaptive:
+            chunks = integrators.record_times(st.t, t_end, dt, record_every)
         k = len(chunks) + 1
         ts = np.empty(k)
         xs = np.empty((k, self.n, 3), self._dtype)
@@ -254,6 +282,12 @@ class Scene:
                 vs[j] = st.vs.T
 
         record(0)
+        if integ.adaptive:  # chunks are the target times; land on each
+            n_steps = 0
+            for j, target in enumerate(chunks, start=1):
+                n_steps += integ.advance_to(plan, st, target, rtol, atol)[0]
+                record(j)
+            return Trajectory(t=ts, x=xs, v=vs, steps=n_steps)
         for j, c in enumerate(chunks, start=1):
             integ.advance(plan, st, dt, c)
             record(j)

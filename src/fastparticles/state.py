@@ -15,6 +15,10 @@ class State:
         see them through ``Scene.x`` etc. as (N, 3) views (``xs.T``).
     t : float
         Simulated time [s].
+    h : float or None
+        The adaptive (``rk45``) controller's next step size [s]: part of the
+        state, so a checkpoint that keeps it resumes bit for bit.  None until
+        an adaptive run has chosen one (Hairer's starting step then picks it).
     """
 
     def __init__(self, dtype, n=0):
@@ -22,6 +26,7 @@ class State:
         self.vs = np.zeros((3, n), dtype)
         self.f = np.zeros((3, n), dtype)
         self.t = 0.0
+        self.h = None
         self._scratch = {}
 
     def scratch(self, name):
@@ -31,6 +36,18 @@ class State:
         if arr is None or arr.shape != self.xs.shape or arr.dtype != self.xs.dtype:
             arr = np.zeros_like(self.xs)
             self._scratch[name] = arr
+        return arr
+
+    def work(self, name, shape, dtype=None):
+        """A zero-initialised work array of any ``shape`` (in the state's
+        dtype unless given), kept between steps like :meth:`scratch`
+        (integrator stages, solver vectors)."""
+        key = ("work", name)
+        dtype = self.xs.dtype if dtype is None else np.dtype(dtype)
+        arr = self._scratch.get(key)
+        if arr is None or arr.shape != tuple(shape) or arr.dtype != dtype:
+            arr = np.zeros(shape, dtype)
+            self._scratch[key] = arr
         return arr
 
     def grow(self, x_new, v_new):

@@ -1,0 +1,189 @@
+"""Baraff & Witkin's linearised backward Euler: spring Jacobians and a
+matrix-free, Jacobi-preconditioned conjugate-gradient solve.
+
+For a spring s between a and b, ``u = l / L`` and the clamp
+``c = max(0, 1 - r / L)`` (0 for a compressed spring, which drops its
+negative transverse stiffness and keeps the system positive definite):
+
+    -df_a/dx_a = ks [u u^T + c (I - u u^T)] = ks c I + ks (1 - c) u u^T
+    -df_a/dv_a = kd u u^T
+
+The system ``A dv = rhs`` with ``A = M + h k_drag I - h df/dv - h^2 df/dx``
+is applied as ``(A p)_i = (m_i + h k) p_i + sum_s sign C_s (p_a - p_b)``,
+``C_s = beta_s I + gamma_s u u^T``, ``beta = h^2 ks c``,
+``gamma = h^2 ks (1 - c) + h kd``: one pass over springs writing each
+spring's own column, then a gather over the CSR incidence in a fixed order
+(the same bits for any thread count).  Dot products are serial float64 sums.
+
+Pinned particles (``inv_mass = 0``) are filtered out of the residual and the
+search direction (the paper's modified PCG), so their ``dv`` stays 0.
+"""
+
+import numpy as np
+
+from .._jit import prange, twin
+
+
+@twin
+def spring_frames(xs, a, b, rest, u, c):
+    """Unit vectors ``u`` (3, M) from b to a and clamps ``c`` (M,) per spring;
+    ``u = 0, c = 0`` for a spring of zero length (it has no force either)."""
+    for s in prange(a.shape[0]):
+        i = a[s]
+        j = b[s]
+        lx = xs[0, i] - xs[0, j]
+        ly = xs[1, i] - xs[1, j]
+        lz = xs[2, i] - xs[2, j]
+        length = (lx * lx + ly * ly + lz * lz) ** 0.5
+        if length > 0:
+            u[0, s] = lx / length
+            u[1, s] = ly / length
+            u[2, s] = lz / length
+            cl = 1 - rest[s] / length
+            c[s] = cl if cl > 0 else cl - cl
+        else:
+            u[0, s] = 0
+            u[1, s] = 0
+            u[2, s] = 0
+            c[s] = 0
+
+
+@twin
+def cg_solve(mass, inv_mass, kdrag, h, f0, v0, a, b, ks, kd, u, c, ptr, spring, sign,
+             tol, max_iter, dv, r, p, q, z, dinv, w):
+    """Solve ``A dv = h (f0 + h df/dx v0)`` for ``dv`` (3, N) by Jacobi-PCG.
+
+    mass, inv_mass (N,); kdrag [kg/s] (0 without drag); h [s]; f0 [N] and
+    v0 [m/s] (3, N); a, b, ks, kd (M,) springs; u (3, M), c (M,) from
+    :func:`spring_frames`; ptr, spring, sign: the CSR incidence.  Stops when
+    ``r^T z <= tol^2 r0^T z0`` or after ``max_iter`` iterations.  r, p, q, z,
+    dinv (3, N) and w (3, M) are work arrays.  Returns (iterations, the final
+    relative preconditioned residual ``sqrt(r^T z / r0^T z0)``).
+    """
+    n = mass.shape[0]
+    m_springs = a.shape[0]
+    h2 = h * h
+    # Right-hand side: w_s = -df_a/dx_a (v_a - v_b), so h^2 (df/dx v0)_i = -h^2 sum sign w.
+    for s in prange(m_springs):
+        i = a[s]
+        j = b[s]
+        dx = v0[0, i] - v0[0, j]
+        dy = v0[1, i] - v0[1, j]
+        dz = v0[2, i] - v0[2, j]
+        kc = ks[s] * c[s]
+        kt = ks[s] - kc
+        ud = u[0, s] * dx + u[1, s] * dy + u[2, s] * dz
+        w[0, s] = kc * dx + kt * ud * u[0, s]
+        w[1, s] = kc * dy + kt * ud * u[1, s]
+        w[2, s] = kc * dz + kt * ud * u[2, s]
+    for i in prange(n):
+        diag0 = mass[i] + h * kdrag
+        gx = f0[0, i] - f0[0, i]
+        gy = gx
+        gz = gx
+        d0 = diag0
+        d1 = diag0
+        d2 = diag0
+        for k in range(ptr[i], ptr[i + 1]):
+            s = spring[k]
+            sg = sign[k]
+            gx += sg * w[0, s]
+            gy += sg * w[1, s]
+            gz += sg * w[2, s]
+            beta = h2 * ks[s] * c[s]
+            gamma = h2 * (ks[s] - ks[s] * c[s]) + h * kd[s]
+            d0 += beta + gamma * u[0, s] * u[0, s]
+            d1 += beta + gamma * u[1, s] * u[1, s]
+            d2 += beta + gamma * u[2, s] * u[2, s]
+        dv[0, i] = 0
+        dv[1, i] = 0
+        dv[2, i] = 0
+        if inv_mass[i] == 0:
+            for d in range(3):
+                r[d, i] = 0
+                z[d, i] = 0
+                p[d, i] = 0
+                dinv[d, i] = 0
+        else:
+            r[0, i] = h * f0[0, i] - h2 * gx
+            r[1, i] = h * f0[1, i] - h2 * gy
+            r[2, i] = h * f0[2, i] - h2 * gz
+            dinv[0, i] = 1 / d0
+            dinv[1, i] = 1 / d1
+            dinv[2, i] = 1 / d2
+            for d in range(3):
+                z[d, i] = dinv[d, i] * r[d, i]
+                p[d, i] = z[d, i]
+    delta = 0.0
+    for i in range(n):
+        for d in range(3):
+            delta += np.float64(r[d, i]) * np.float64(z[d, i])
+    delta0 = delta
+    it = 0
+    while it < max_iter and delta > tol * tol * delta0:
+        # q = A p, filtered.
+        for s in prange(m_springs):
+            i = a[s]
+            j = b[s]
+            dx = p[0, i] - p[0, j]
+            dy = p[1, i] - p[1, j]
+            dz = p[2, i] - p[2, j]
+            beta = h2 * ks[s] * c[s]
+            gamma = h2 * (ks[s] - ks[s] * c[s]) + h * kd[s]
+            ud = gamma * (u[0, s] * dx + u[1, s] * dy + u[2, s] * dz)
+            w[0, s] = beta * dx + ud * u[0, s]
+            w[1, s] = beta * dy + ud * u[1, s]
+            w[2, s] = beta * dz + ud * u[2, s]
+        for i in prange(n):
+            if inv_mass[i] == 0:
+                q[0, i] = 0
+                q[1, i] = 0
+                q[2, i] = 0
+                continue
+            diag0 = mass[i] + h * kdrag
+            qx = diag0 * p[0, i]
+            qy = diag0 * p[1, i]
+            qz = diag0 * p[2, i]
+            for k in range(ptr[i], ptr[i + 1]):
+                s = spring[k]
+                sg = sign[k]
+                qx += sg * w[0, s]
+                qy += sg * w[1, s]
+                qz += sg * w[2, s]
+            q[0, i] = qx
+            q[1, i] = qy
+            q[2, i] = qz
+        pq = 0.0
+        for i in range(n):
+            for d in range(3):
+                pq += np.float64(p[d, i]) * np.float64(q[d, i])
+        if not pq > 0:
+            break  # p = 0 (converged to round-off) or a non-finite state
+        alpha = delta / pq
+        for i in prange(n):
+            for d in range(3):
+                dv[d, i] += alpha * p[d, i]
+                r[d, i] -= alpha * q[d, i]
+                z[d, i] = dinv[d, i] * r[d, i]
+        delta_old = delta
+        delta = 0.0
+        for i in range(n):
+            for d in range(3):
+                delta += np.float64(r[d, i]) * np.float64(z[d, i])
+        beta_cg = delta / delta_old
+        for i in prange(n):
+            for d in range(3):
+                p[d, i] = z[d, i] + beta_cg * p[d, i]
+        it += 1
+    rel = (delta / delta0) ** 0.5 if delta0 > 0 else 0.0
+    return it, rel
+
+
+@twin
+def implicit_update(xs, vs, dv, h):
+    """``v += dv; x += h v`` for (3, N) arrays."""
+    for i in prange(xs.shape[1]):
+        for d in range(3):
+            v = vs[d, i] + dv[d, i]
+            vs[d, i] = v
+            xs[d, i] = xs[d, i] + h * v

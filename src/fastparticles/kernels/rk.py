@@ -1,0 +1,91 @@
+"""Stage combinations for the Runge-Kutta family and velocity Verlet.
+
+The state is one flat array ``y`` (length L); stage derivatives are the rows
+of ``k`` (S, L).  Every loop writes only its own index, so the parallel copy
+gives the same bits as the serial one; the error norm is a serial sum in a
+fixed order.
+"""
+
+import numpy as np
+
+from .._jit import jit, prange, twin
+
+
+@twin
+def combine(y0, h, k, coef, nk, out):
+    """``out = y0 + h * sum_{j < nk} coef[j] k[j]`` (zero coefficients skipped).
+
+    y0, out (L,); k (S, L); coef (S,) in the state's dtype; h a scalar of it.
+    With one stage and ``coef = [1]`` this is ``y0 + h k0``, the same
+    operations (and bits) as ``y0 += h * k0``.
+    """
+    for i in prange(y0.shape[0]):
+        acc = k[0, i] - k[0, i]
+        for j in range(nk):
+            c = coef[j]
+            if c != 0:
+                acc += c * k[j, i]
+        out[i] = y0[i] + h * acc
+
+
+@jit
+def error_norm(y0, y1, k, e, h, rtol, atol):
+    """Hairer's RMS error norm of the embedded estimate ``h sum_j e_j k_j``:
+    ``sqrt(mean((est / (atol + rtol max(|y0|, |y1|)))^2))``, in float64.
+
+    A non-finite estimate gives ``inf`` (the step is rejected)."""
+    n = y0.shape[0]
+    if n == 0:
+        return 0.0
+    s = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(k.shape[0]):
+            c = np.float64(e[j])
+            if c != 0:
+                acc += c * np.float64(k[j, i])
+        sc = atol + rtol * max(abs(np.float64(y0[i])), abs(np.float64(y1[i])))
+        q = h * acc / sc
+        s += q * q
+    r = (s / n) ** 0.5
+    if not np.isfinite(r):
+        return np.inf
+    return r
+
+
+@jit
+def rms_scaled(y, y0, rtol, atol):
+    """``sqrt(mean((y / (atol + rtol |y0|))^2))`` in float64, for Hairer's
+    starting-step heuristic."""
+    n = y.shape[0]
+    if n == 0:
+        return 0.0
+    s = 0.0
+    for i in range(n):
+        q = np.float64(y[i]) / (atol + rtol * abs(np.float64(y0[i])))
+        s += q * q
+    return (s / n) ** 0.5
+
+
+@twin
+def verlet_drift(xs, vs, a, h, vp):
+    """First half of velocity Verlet, in place, for (3, N) arrays:
+    ``vp = v + h a`` (forward-Euler predicted velocity, where the new
+    acceleration is evaluated), ``v += h/2 a``, ``x += h v``."""
+    half = h / 2
+    for i in prange(xs.shape[1]):
+        for d in range(3):
+            v = vs[d, i]
+            vp[d, i] = v + h * a[d, i]
+            v = v + half * a[d, i]
+            vs[d, i] = v
+            xs[d, i] = xs[d, i] + h * v
+
+
+@twin
+def verlet_kick(vs, a, h):
+    """Second half of velocity Verlet: ``v += h/2 a`` for (3, N) arrays."""
+    half = h / 2
+    for i in prange(vs.shape[1]):
+        for d in range(3):
+            vs[d, i] = vs[d, i] + half * a[d, i]

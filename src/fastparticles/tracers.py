@@ -1,0 +1,160 @@
+"""Tracers: massless particles carried by a flow field, ``dx/dt = g(x, t)``.
+
+The first section of Witkin & Baraff's notes: integral curves of a vector
+field.  Tracers are stepped by the scene's integrators (``euler``,
+``midpoint``, ``rk4``, ``rk45``) through the same derivative interface:
+:class:`FieldSystem` is to a flow field what ``ParticleSystem`` is to a
+scene's plan.
+"""
+
+import numpy as np
+
+from . import _checks, integrators
+from .kernels import flow
+from .state import State
+from .trajectory import Trajectory
+
+__all__ = ["Tracers"]
+
+
+class FieldSystem:
+    """A flow field as a first-order system ``y = x``, ``F(y, t) = g(x, t)``."""
+
+    rows = 3
+    second_order = False
+    alters_state = False
+    independent = False  # no fused particle kernels apply
+
+    def __init__(self, fn, n, dtype):
+        self.fn = fn
+        self.n = n
+        self.dtype = dtype
+        self._velocity = flow.velocity.pick(n)
+
+    def pack(self, state, y):
+        y[...] = state.xs
+
+    def unpack(self, y, state):
+        state.xs[...] = y
+
+    def rhs(self, t, y, dy):
+        self._velocity(y, t, self.fn, dy)
+
+    def before_step(self, state):
+        pass
+
+    def after_step(self, state, dt):
+        pass
+
+
+class Tracers:
+    """Massless particles moving with a user's flow field.
+
+    Parameters
+    ----------
+    x0 : array_like, shape (N, 3)
+        Initial positions [m], finite.
+    field : numba dispatcher
+        An ``@numba.njit`` function ``g(x, t)`` taking a position [m] ((3,)
+        array view) and the time [s] and returning the velocity [m/s] there
+        as a 3-tuple.  It may be called from several threads at once.
+    dtype : {numpy.float64, numpy.float32}
+        Floating type of the positions.
+    t0 : float
+        Initial time [s].
+    """
+
+    def __init__(self, x0, field, dtype=np.float64, t0=0.0):
+        from numba.core.registry import CPUDispatcher
+
+        dt = _checks.dtype_choice(dtype)
+        x = _checks.points(x0, "x0", dt)
+        if not isinstance(field, CPUDispatcher):
+            raise TypeError("field: must be a function decorated with @numba.njit taking "
+                            f"(x, t) (got {type(field).__name__}); decorate it and pass it again")
+        self._probe(field, dt)
+        self._state = State(dt, x.shape[0])
+        self._state.xs[...] = x.T
+        self._state.t = _checks.scalar(t0, "t0")
+        self._system = FieldSystem(field, x.shape[0], dt)
+
+    @staticmethod
+    def _probe(field, dt):
+        # Compile and call it once now, so a wrong signature fails here.
+        one = np.zeros((3, 1), dt)
+        try:
+            flow.velocity.serial(one, 0.0, field, one.copy())
+        except Exception as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise TypeError("field: must take (x, t) with x a (3,) array and return a "
+                            f"3-tuple of numbers; calling it failed: {msg}") from None
+
+    @property
+    def x(self):
+        """Positions [m], (N, 3) live view."""
+        return self._state.xs.T
+
+    @property
+    def t(self):
+        """Time [s]."""
+        return self._state.t
+
+    @property
+    def n(self):
+        """Number of tracers."""
+        return self._state.xs.shape[1]
+
+    def __len__(self):
+        return self.n
+
+    def _method(self, method):
+        integ = integrators.get(method)
+        integ.check_system(self._system)
+        return integ
+
+    def step(self, dt, n=1, method="rk4", rtol=1e-6, atol=1e-9):
+        """Advance ``n`` steps of ``dt`` [s]; ``rk45`` instead steps adaptively
+        to exactly ``t + n dt`` under ``rtol``/``atol``."""
+        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
+        n = _checks.count(n, "n")
+        integ = self._method(method)
+        if integ.adaptive:
+            rtol = _checks.scalar(rtol, "rtol", low=0.0, low_open=True, high=1.0)
+            atol = _checks.scalar(atol, "atol", low=0.0)
+            integ.advance(self._system, self._state, dt, n, rtol=rtol, atol=atol)
+        else:
+            integ.advance(self._system, self._state, dt, n)
+        return self
+
+    def run(self, t_end, dt=1e-2, method="rk4", record_every=None, rtol=1e-6, atol=1e-9):
+        """Run to the absolute time ``t_end`` [s], recording positions at the
+        start, every ``record_every`` steps of ``dt`` (for ``rk45``: at those
+        times, landed on exactly) and at the end.  Returns a Trajectory."""
+        t_end = _checks.scalar(t_end, "t_end")
+        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
+        integ = self._method(method)
+        if record_every is not None:
+            record_every = _checks.count(record_every, "record_every", low=1)
+        if integ.adaptive:
+            rtol = _checks.scalar(rtol, "rtol", low=0.0, low_open=True, high=1.0)
+            atol = _checks.scalar(atol, "atol", low=0.0)
+        st = self._state
+        if t_end < st.t:
+            raise ValueError(f"t_end: must be >= the tracers' time t = {st.t!r}, got {t_end!r}")
+        targets = integrators.record_times(st.t, t_end, dt, record_every)
+        ts = [st.t]
+        frames = [st.xs.T.copy()]
+        steps = 0
+        for target in targets:
+            if integ.adaptive:
+                steps += integ.advance_to(self._system, st, target, rtol, atol)[0]
+            else:
+                k = int(round((target - st.t) / dt))
+                integ.advance(self._system, st, dt, k)
+                steps += k
+            ts.append(st.t)
+            frames.append(st.xs.T.copy())
+        return Trajectory(t=np.array(ts), x=np.array(frames), steps=steps)
+
+    def __repr__(self):
+        return f"Tracers({self.n}, {self._state.xs.dtype.name}, t={self.t:g})"
