@@ -133,11 +133,16 @@ def test_pcg_step_matches_dense_solve_with_pins_and_clamp():
     pinned[[2, 5]] = True
     v0 = s.v.copy()
     f0 = s.f.copy()
-    s.step(h, method="implicit_euler")
+    integ = integrators.get("implicit_euler")
+    integ.cg_tol = 1e-12
+    try:
+        s.step(h, method="implicit_euler")
+    finally:
+        integ.cg_tol = None
     dv = naive.implicit_dv(x, v0, f0, mass, pinned, h, k, pairs, ks, kd, rest)
     np.testing.assert_allclose(s.v, v0 + dv, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(s.x, x + h * (v0 + dv), rtol=1e-8, atol=1e-10)
-    assert integrators.get("implicit_euler").last_residual <= 1e-10
+    assert integ.last_residual <= 1e-12
 
 
 def test_clamped_system_is_positive_definite():

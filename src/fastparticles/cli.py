@@ -43,7 +43,35 @@ def _parser():
     g.add_argument("--steps", type=_positive_int, help="number of steps instead of --t-end")
     r.add_argument("--rain", type=_positive_int, default=20_000, help="rain particles (default 20000)")
     sub.add_parser("info", help="versions, threads and the Numba cache directory")
+    _add_bench(sub)
     return p
+
+
+# -- bench work-precision (self-contained block) ------------------------------
+def _add_bench(sub):
+    b = sub.add_parser("bench", help="benchmarks")
+    bsub = b.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    wp = bsub.add_parser("work-precision", help="run time against error for every method",
+                         description="Sweep dt / tolerance for every method and scipy's "
+                                     "solve_ivp on three problems; write work_precision.csv, "
+                                     "speedup.csv and work_precision.png to --out.")
+    wp.add_argument("--quick", action="store_true", help="short sweeps (a few minutes)")
+    wp.add_argument("--out", required=True, metavar="DIR", help="output directory")
+
+
+def _bench(args):
+    try:
+        import matplotlib  # noqa: F401
+        import scipy  # noqa: F401
+    except ImportError as exc:
+        print(f"bench work-precision needs scipy and matplotlib ({exc.name} is missing): "
+              "pip install 'fastparticles[bench]'", file=sys.stderr)
+        return 2
+    from .workprecision import run_work_precision
+
+    run_work_precision(args.out, quick=args.quick)
+    print(f"wrote {args.out}/work_precision.csv, speedup.csv, work_precision.png")
+    return 0
 
 
 def _run(args):
@@ -96,7 +124,7 @@ def main(argv=None):
     if args.command is None:
         parser.print_help()
         return 0
-    return {"run": _run, "info": _info}[args.command](args)
+    return {"run": _run, "info": _info, "bench": _bench}[args.command](args)
 
 
 if __name__ == "__main__":

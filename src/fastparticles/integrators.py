@@ -483,9 +483,10 @@ class ImplicitEuler(Integrator):
 
     Attributes
     ----------
-    cg_tol : float
-        Relative preconditioned residual at which CG stops (1e-10 in float64,
-        1e-5 in float32).
+    cg_tol : float or None
+        Relative preconditioned residual at which CG stops; None means 1e-6
+        in float64 and 1e-5 in float32 (the step's own error is first order,
+        far above either).
     cg_max_iter : int or None
         Iteration cap; None means ``max(100, 3 N)``.
     last_iterations, last_residual
@@ -530,7 +531,7 @@ class ImplicitEuler(Integrator):
         dv, r, p, q, z, dinv = (state.work("implicit." + k, (3, n)) for k in names_)
         wsp = state.work("implicit.w", (3, m))
         tol = self.cg_tol if self.cg_tol is not None else (
-            1e-10 if plan.dtype == np.float64 else 1e-5)
+            1e-6 if plan.dtype == np.float64 else 1e-5)
         max_iter = self.cg_max_iter if self.cg_max_iter is not None else max(100, 3 * n)
         it, res = kimp.cg_solve.pick(n)(plan.mass, plan.inv_mass, kdrag, h, system.f, state.vs,
                                         sa, sb, ks, kd, u, cl, ptr, spring, sign,
