@@ -331,7 +331,7 @@ def plot(rows, path):
                   and r["status"] == "ok" and r["error"] > 0]
             if not rs:
                 continue
-            rs.sort(key=lambda r: r["seconds"])
+            rs.sort(key=lambda r: -float(r["param"]))  # sweep order: coarse to fine
             ax.loglog([r["seconds"] for r in rs], [r["error"] for r in rs],
                       "o--" if m.startswith("scipy-") else "o-", color=colors[m], label=m,
                       ms=4)
