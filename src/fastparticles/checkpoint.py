@@ -8,6 +8,7 @@ checkpoint under the final name.
 """
 
 import importlib
+import math
 import os
 import tempfile
 import zipfile
@@ -51,8 +52,8 @@ def _arrays(scene):
         "plane_mu": np.array([p.friction for p in m.planes], np.float64),
         "fields": np.array([_field_ref(f.fn) for f in m.fields], dtype=str),
     }
-    for name, value in st.controller.items():
-        out["controller_" + name] = np.array(value)
+    # The adaptive controller's next step size (NaN: none chosen yet).
+    out["controller_h"] = np.float64(np.nan if st.h is None else st.h)
     return out
 
 
@@ -147,9 +148,8 @@ def load(cls, path, fields=None):
         st.xs[...] = data["xs"]
         st.vs[...] = data["vs"]
         scene.t = float(data["t"])
-        for key, value in data.items():
-            if key.startswith("controller_"):
-                st.controller[key[len("controller_"):]] = value.item()
+        h = float(data["controller_h"])
+        st.h = None if math.isnan(h) else h
     except KeyError as exc:
         raise ValueError(f"{path}: checkpoint is missing {exc}; it may be truncated") from None
     scene._changed()
