@@ -1,10 +1,10 @@
-"""Ready-made particle layouts: boxes of random particles, cloth grids."""
+"""Ready-made particle layouts: boxes of random particles, lattices, cloth grids."""
 
 import numpy as np
 
 from . import _checks
 
-__all__ = ["box", "cloth"]
+__all__ = ["box", "grid", "cloth"]
 
 
 def box(count, low, high, seed=0):
@@ -19,6 +19,32 @@ def box(count, low, high, seed=0):
         raise ValueError(f"high: must be >= low in every component, got low={lo}, high={hi}")
     rng = np.random.default_rng(_checks.count(seed, "seed"))
     return lo + (hi - lo) * rng.random((count, 3))
+
+
+def grid(shape, spacing, origin=(0.0, 0.0, 0.0)):
+    """A regular lattice of ``nx * ny * nz`` positions [m], no springs.
+
+    Parameters
+    ----------
+    shape : (int, int, int)
+        Particles along x, y and z, each >= 1.
+    spacing : float
+        Distance between neighbours [m], > 0.
+    origin : array_like, shape (3,)
+        Position of particle 0 [m].
+
+    Returns
+    -------
+    ndarray, shape (nx * ny * nz, 3)
+        Particle ``(i, j, k)`` has index ``(i * ny + j) * nz + k``.
+    """
+    if len(shape) != 3:
+        raise ValueError(f"shape: must be three integers (nx, ny, nz), got {shape!r}")
+    nx, ny, nz = (_checks.count(s, f"shape[{a}]", low=1) for a, s in enumerate(shape))
+    h = _checks.scalar(spacing, "spacing", low=0.0, low_open=True)
+    o = _checks.vec3(origin, "origin")
+    i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    return o + h * np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64)
 
 
 def cloth(shape, spacing, origin=(0.0, 0.0, 0.0)):

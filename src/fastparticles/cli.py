@@ -1,12 +1,35 @@
-"""The ``fastparticles`` command."""
+"""The ``fastparticles`` command.
+
+Each subcommand is one ``@subcommand`` function (its handler) with an
+``arguments`` function that adds its options; ``main`` builds the parser from
+that table.  Bad input (a scene file, an option) prints what is wrong and how
+to fix it, without a traceback (set FASTPARTICLES_TRACEBACK=1 to see one),
+and exits with status 2; a run that fails exits with status 1.
+"""
 
 import argparse
+import os
 import sys
-import time
 
 __all__ = ["main"]
 
+#: name -> (help, arguments(parser), handler(args)), in the order shown by --help.
+COMMANDS = {}
 
+
+def subcommand(name, help, arguments):
+    """Register ``handler(args) -> exit status`` as ``fastparticles NAME``."""
+    def register(handler):
+        COMMANDS[name] = (help, arguments, handler)
+        return handler
+    return register
+
+
+class UsageError(Exception):
+    """Bad command-line input: printed, exit status 2."""
+
+
+# -- option types ------------------------------------------------------------
 def _positive_float(text):
     try:
         v = float(text)
@@ -17,86 +40,245 @@ def _positive_float(text):
     return v
 
 
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
+def _count(low):
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
+        return v
+    return parse
 
 
-def _parser():
+def _run_options(p):
+    """Options that override a scene file's [run] table (run and batch)."""
     from .integrators import names
 
-    p = argparse.ArgumentParser(prog="fastparticles",
-                                description="Particle-system simulator with Numba kernels.")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    r = sub.add_parser("run", help="run the built-in demo scene (a cloth falling in the rain)",
-                       description="Run the built-in demo: a pinned cloth dropping onto the "
-                                   "ground among raining particles.")
-    r.add_argument("--method", choices=names(), help="integrator (default symplectic_euler)")
-    r.add_argument("--dt", type=_positive_float, help="time step [s] (default 1e-3)")
-    g = r.add_mutually_exclusive_group()
-    g.add_argument("--t-end", type=_positive_float, help="end time [s] (default 1.0)")
-    g.add_argument("--steps", type=_positive_int, help="number of steps instead of --t-end")
-    r.add_argument("--rain", type=_positive_int, default=20_000, help="rain particles (default 20000)")
-    sub.add_parser("info", help="versions, threads and the Numba cache directory")
-    return p
+    p.add_argument("--method", choices=names(), help="integrator (overrides [run] method)")
+    p.add_argument("--dt", type=_positive_float, help="time step [s] (overrides [run] dt)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--t-end", type=_positive_float, help="end time [s] (overrides [run])")
+    g.add_argument("--steps", type=_count(0), help="number of steps instead of --t-end")
+    p.add_argument("--record-every", type=_count(1), metavar="K",
+                   help="record a frame every K steps (default: about 100 frames)")
+    p.add_argument("--record-v", action="store_true", default=None,
+                   help="record velocities too (output key v)")
 
 
+def _overrides(args):
+    return dict(method=args.method, dt=args.dt, t_end=args.t_end, steps=args.steps,
+                record_every=args.record_every, record_v=args.record_v)
+
+
+def _format_option(p, default=None):
+    from .outputs import FORMATS
+    p.add_argument("--format", choices=list(FORMATS), default=default,
+                   help="output format (default: from the --out suffix"
+                        + (f", else {default})" if default else ")"))
+
+
+# -- run -----------------------------------------------------------------------
+def _run_arguments(p):
+    p.add_argument("scene", nargs="?", metavar="SCENE.toml",
+                   help="scene file (default: the built-in demo, a cloth in the rain)")
+    p.add_argument("--out", metavar="PATH", help="write the recorded frames here "
+                   "(.npz, .h5, or a .vtk directory of .vtu frames plus a .pvd index)")
+    _format_option(p)
+    _run_options(p)
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument("--rain", type=_count(0), help="demo only: rain particles (default 20000)")
+
+
+@subcommand("run", "run a scene file, or the built-in demo", _run_arguments)
 def _run(args):
-    from .demo import DEMO_RUN, demo_scene
+    from . import outputs, runner
 
-    method = args.method or DEMO_RUN["method"]
-    dt = args.dt or DEMO_RUN["dt"]
-    steps = args.steps if args.steps is not None else int(round((args.t_end or DEMO_RUN["t_end"]) / dt))
-    scene = demo_scene(rain=args.rain)
-    print(f"demo scene: {scene.n} particles, method {method}, dt {dt:g} s, {steps} steps")
-    print(scene.plan(method))
-    e0 = scene.energy()
-    t0 = time.perf_counter()
-    scene.step(dt, n=min(steps, 1), method=method)  # loads or compiles the kernels
-    t1 = time.perf_counter()
-    scene.step(dt, n=steps - min(steps, 1), method=method)
-    t2 = time.perf_counter()
-    e1 = scene.energy()
-    rate = scene.n * (steps - 1) / (t2 - t1) if steps > 1 and t2 > t1 else float("nan")
-    print(f"particles          {scene.n}")
-    print(f"steps              {steps}")
-    print(f"simulated time     {scene.t:.6g} s")
-    print(f"wall time          {t2 - t0:.3f} s (first step {t1 - t0:.3f} s: kernel load/compile)")
-    print(f"particle-steps/s   {rate:.4g} (steps after the first)")
-    print(f"energy start       kinetic {e0.kinetic:.6g} J, potential {e0.potential:.6g} J, "
-          f"total {e0.total:.6g} J")
-    print(f"energy end         kinetic {e1.kinetic:.6g} J, potential {e1.potential:.6g} J, "
-          f"total {e1.total:.6g} J")
+    progress = "auto" if args.progress is None else args.progress
+    out = args.out
+    if out is None and args.format is not None:
+        raise UsageError("--format needs --out PATH")
+    if args.scene is None:
+        return _run_demo(args, progress)
+    if args.rain is not None:
+        raise UsageError("--rain is for the built-in demo; set particle counts in the scene file")
+    spec, settings, report = runner.run_file(args.scene, out, args.format, progress,
+                                             **_overrides(args))
+    print(f"scene {args.scene}: method {settings.method}, dt {settings.dt:g} s, "
+          f"record every {settings.every()} steps")
+    print("\n".join(report.lines()))
+    if out is not None:
+        print(f"output             {out} ({outputs.format_for(out, args.format)}, "
+              f"{report.frames} frames)")
     return 0
 
 
+def _run_demo(args, progress):
+    from . import outputs, runner
+    from .demo import DEMO_RUN, demo_scene
+    from .scenefile import RunSettings
+
+    settings = runner.with_overrides(RunSettings(**DEMO_RUN), **_overrides(args))
+    scene = demo_scene(rain=20_000 if args.rain is None else args.rain)
+    print(f"demo scene: {scene.n} particles, method {settings.method}, dt {settings.dt:g} s, "
+          f"{settings.n_steps()} steps")
+    print(scene.plan(settings.method))
+    if args.out is None:
+        report = runner.execute(scene, settings, None, progress, "demo")
+    else:
+        fmt = outputs.format_for(args.out, args.format)
+        with outputs.open_writer(fmt, args.out, scene.n, scene.dtype, settings.record_v,
+                                 meta={"scene": "demo", "method": settings.method,
+                                       "dt": settings.dt}) as w:
+            report = runner.execute(scene, settings, w, progress, "demo")
+    print("\n".join(report.lines()))
+    return 0
+
+
+# -- validate --------------------------------------------------------------------
+def _validate_arguments(p):
+    p.add_argument("scenes", nargs="+", metavar="SCENE.toml", help="scene files to check")
+
+
+@subcommand("validate", "check scene files without running them", _validate_arguments)
+def _validate(args):
+    from .scenefile import SceneFileError, load
+
+    bad = 0
+    for path in args.scenes:
+        try:
+            spec = load(path)
+        except SceneFileError as e:
+            print(e, file=sys.stderr)
+            bad += 1
+            continue
+        n = sum(b["size"] for b in spec.particles)
+        print(f"{path}: ok ({n} particles in {len(spec.particles)} blocks, "
+              f"{len(spec.planes)} planes; {spec.run.method}, {spec.run.n_steps()} steps "
+              f"of {spec.run.dt:g} s)")
+    return 2 if bad else 0
+
+
+# -- batch ------------------------------------------------------------------------
+def _batch_arguments(p):
+    p.add_argument("scenes", nargs="+", metavar="SCENE.toml", help="scene files")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory: DIR/<stem>.<ext> per scene")
+    _format_option(p, default="npz")
+    p.add_argument("--workers", type=_count(1), metavar="N",
+                   help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run on this Dask distributed scheduler instead of local processes")
+    p.add_argument("--force", action="store_true", help="rerun scenes whose output exists")
+    _run_options(p)
+
+
+@subcommand("batch", "run many scene files in parallel", _batch_arguments)
+def _batch(args):
+    from . import batch
+
+    if args.scheduler and args.workers:
+        raise UsageError("--workers is for the local pool; with --scheduler the Dask "
+                         "cluster's workers run the scenes")
+    results, failed = batch.batch(args.scenes, args.out, args.format, args.workers,
+                                  args.scheduler, args.force, _overrides(args))
+    print(batch.table(results))
+    if failed:
+        print(f"{failed} of {len(results)} scenes failed", file=sys.stderr)
+    return 1 if failed else 0
+
+
+# -- render -------------------------------------------------------------------------
+def _render_arguments(p):
+    p.add_argument("result", metavar="RESULT", help="an output of run or batch")
+    p.add_argument("--out", required=True, metavar="FILE.png|FILE.gif")
+    p.add_argument("--frame", type=int, default=-1, help="frame of a PNG (default the last)")
+    p.add_argument("--max-frames", type=_count(1), default=120, help="GIF frames at most")
+    p.add_argument("--fps", type=_count(1), default=20, help="GIF frames per second")
+    p.add_argument("--elev", type=float, default=20.0, help="view elevation [degrees]")
+    p.add_argument("--azim", type=float, default=-60.0, help="view azimuth [degrees]")
+
+
+@subcommand("render", "draw a run output as a PNG or an animated GIF", _render_arguments)
+def _render(args):
+    from .render import render
+
+    if not os.path.exists(args.result):
+        raise UsageError(f"{args.result}: no such output")
+    render(args.result, args.out, frame=args.frame, max_frames=args.max_frames, fps=args.fps,
+           elev=args.elev, azim=args.azim)
+    print(f"wrote {args.out}")
+    return 0
+
+
+# -- info ------------------------------------------------------------------------------
+@subcommand("info", "versions, threads and the Numba cache directory", lambda p: None)
 def _info(args):
+    import importlib.metadata as md
+
     import numba
     import numpy
+    import numpy as np
 
     from . import __version__
     from ._jit import PARALLEL_MIN
+    from .kernels.linalg import axpy
 
     print(f"fastparticles {__version__}")
     print(f"python {sys.version.split()[0]}, numpy {numpy.__version__}, numba {numba.__version__}")
+    extras = []
+    for dist in ("h5py", "meshio", "matplotlib", "tqdm", "distributed"):
+        try:
+            extras.append(f"{dist} {md.version(dist)}")
+        except md.PackageNotFoundError:
+            extras.append(f"{dist} (not installed)")
+    print("optional " + ", ".join(extras))
     print(f"threads {numba.get_num_threads()} (serial kernels below {PARALLEL_MIN} particles)")
-    print(f"threading layer {numba.config.THREADING_LAYER}")
+    axpy.parallel(1.0, np.zeros(1), np.zeros(1))  # the layer is chosen at the first launch
+    print(f"threading layer {numba.threading_layer()} (requested: "
+          f"{numba.config.THREADING_LAYER})")
     print(f"cache dir {numba.config.CACHE_DIR or '__pycache__ next to the kernels'}")
     return 0
 
 
+# -- entry point ---------------------------------------------------------------------------
+def _parser():
+    p = argparse.ArgumentParser(prog="fastparticles",
+                                description="Particle-system simulator with Numba kernels.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help, arguments, _) in COMMANDS.items():
+        arguments(sub.add_parser(name, help=help, description=help))
+    return p
+
+
 def main(argv=None):
+    from .outputs import MissingExtra
+    from .runner import RunFailed
+    from .scenefile import SceneFileError
+
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 0
-    return {"run": _run, "info": _info}[args.command](args)
+    try:
+        return COMMANDS[args.command][2](args)
+    except (SceneFileError, MissingExtra) as e:
+        print(e, file=sys.stderr)
+        return 2
+    except (UsageError, ValueError) as e:
+        if os.environ.get("FASTPARTICLES_TRACEBACK"):
+            raise
+        print(f"fastparticles {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except RunFailed as e:
+        print(f"fastparticles {args.command}: run failed: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

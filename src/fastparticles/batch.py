@@ -1,0 +1,199 @@
+"""``fastparticles batch``: many scene files on a local process pool or a Dask cluster.
+
+Each scene runs in a worker as ``fastparticles run FILE --out DIR/<stem>.<ext>``
+would, and reports back a small dict; an exception in one scene is that
+scene's failure only.  Workers share the Numba disk cache (the same
+``NUMBA_CACHE_DIR``, or the package's ``__pycache__``), so a kernel compiled
+by one is loaded by the others, and each worker's Numba thread count is set
+so that workers x threads does not exceed the cores of its machine.
+"""
+
+import collections
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+
+from . import outputs, runner, scenefile
+
+__all__ = ["Job", "cores", "plan", "run_job", "run_local", "run_dask", "table", "batch"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One scene to run: its file, its output, the format, run overrides."""
+
+    scene: str
+    out: str
+    fmt: str
+    overrides: dict = field(default_factory=dict, hash=False)
+
+    @property
+    def name(self):
+        return os.path.basename(self.scene)
+
+
+def cores():
+    """CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _result(job, status, detail, **more):
+    return dict(scene=job.name, status=status, detail=detail, particles=None, steps=None,
+                wall=None, **more)
+
+
+def _set_threads(threads):
+    import numba
+    if threads is not None:
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    return numba.get_num_threads(), numba.config.CACHE_DIR or "(next to the kernels)"
+
+
+def run_job(job, threads=None):
+    """Run one job in this process; never raises for the scene's own errors."""
+    used, cache = _set_threads(threads)
+    where = dict(pid=os.getpid(), threads=used, cache_dir=cache)
+    start = time.perf_counter()
+    try:
+        _, _, rep = runner.run_file(job.scene, job.out, job.fmt, False, **job.overrides)
+    except (scenefile.SceneFileError, runner.RunFailed, outputs.MissingExtra) as e:
+        return _result(job, "failed", str(e).splitlines()[0], wall=time.perf_counter() - start,
+                       **{k: v for k, v in where.items()})
+    except Exception as e:  # any other error is still this scene's alone
+        return _result(job, "failed", f"{type(e).__name__}: {e}",
+                       wall=time.perf_counter() - start, **where)
+    return dict(_result(job, "ok", job.out, **where), particles=rep.particles, steps=rep.steps,
+                wall=time.perf_counter() - start)
+
+
+def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
+    """Check every scene file; returns ``(jobs, done)``: jobs to run, and results
+    already known (invalid files, outputs that exist and are kept).
+
+    Two scene files with the same stem would write the same output: that is a
+    ``ValueError`` before anything runs.
+    """
+    stems = collections.defaultdict(list)
+    for p in paths:
+        stems[os.path.splitext(os.path.basename(p))[0]].append(p)
+    dup = {s: ps for s, ps in stems.items() if len(ps) > 1}
+    if dup:
+        s, ps = next(iter(dup.items()))
+        raise ValueError(f"scene files {', '.join(ps)} would all write {s}{outputs.FORMATS[fmt]}"
+                         "; rename one or run them in separate batches")
+    jobs, done = [], []
+    for p in paths:
+        job = Job(os.path.abspath(p), os.path.abspath(
+            outputs.output_path(out_dir, os.path.splitext(os.path.basename(p))[0], fmt)),
+            fmt, dict(overrides or {}))
+        try:
+            scenefile.load(p)
+        except scenefile.SceneFileError as e:
+            done.append(_result(job, "invalid", "; ".join(e.problems)))
+            continue
+        if os.path.exists(job.out) and not force:
+            done.append(_result(job, "skipped", "output exists (use --force to rerun)"))
+            continue
+        jobs.append(job)
+    return jobs, done
+
+
+def _pool(workers, threads):
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_set_threads, initargs=(threads,))
+
+
+def run_local(jobs, workers, fn=run_job):
+    """Run ``jobs`` on ``workers`` local processes; returns their results.
+
+    A scene that kills its worker process (a crash, the out-of-memory killer)
+    breaks the pool for the scenes running beside it: those are rerun each in
+    a fresh process of its own, so the failure is pinned on the right scene.
+    """
+    if not jobs:
+        return []
+    workers = max(1, min(workers, len(jobs)))
+    threads = max(1, cores() // workers)
+    results, broken = [], []
+    with _pool(workers, threads) as ex:
+        futures = {ex.submit(fn, job, threads): job for job in jobs}
+        for fut in as_completed(futures):
+            try:
+                results.append(fut.result())
+            except BrokenProcessPool:
+                broken.append(futures[fut])
+    for job in broken:
+        with _pool(1, threads) as ex:
+            try:
+                results.append(ex.submit(fn, job, threads).result())
+            except BrokenProcessPool:
+                results.append(_result(job, "failed", "the worker process died (crash or out "
+                                                      "of memory)"))
+    return results
+
+
+def _dask_task(fn, job, dask_threads_per_host):
+    from distributed import get_worker
+    from distributed.comm import get_address_host
+
+    worker = get_worker()
+    busy = dask_threads_per_host.get(get_address_host(worker.address), worker.state.nthreads)
+    return fn(job, max(1, cores() // max(1, busy)))
+
+
+def run_dask(jobs, address, fn=run_job, timeout=60):
+    """Run ``jobs`` on the Dask distributed scheduler at ``address``.
+
+    The workers must see the scene files and ``--out`` at the same paths (a
+    shared file system) and have fastparticles installed.  Start them with
+    ``--nthreads 1`` (and ``--nworkers`` per machine): the Numba threads of a
+    scene then use the cores, ``cores // (Dask threads on that machine)`` each.
+    """
+    distributed = outputs.need("distributed", "dask", "--scheduler")
+    if not jobs:
+        return []
+    results = []
+    with distributed.Client(address, timeout=timeout) as client:
+        client.wait_for_workers(1, timeout=timeout)
+        per_host = collections.Counter()
+        for w in client.scheduler_info()["workers"].values():
+            per_host[w["host"]] += w["nthreads"]
+        futures = {client.submit(_dask_task, fn, job, dict(per_host), pure=False): job
+                   for job in jobs}
+        for fut in distributed.as_completed(futures):
+            try:
+                results.append(fut.result())
+            except Exception as e:  # the worker died (KilledWorker) or the task was lost
+                results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
+    return results
+
+
+def table(results):
+    """The summary table, one line per scene, failures with their reason."""
+    rows = [("scene", "status", "particles", "steps", "wall [s]", "output / reason")]
+    for r in results:
+        rows.append((r["scene"], r["status"], "" if r["particles"] is None else str(r["particles"]),
+                     "" if r["steps"] is None else str(r["steps"]),
+                     "" if r["wall"] is None else f"{r['wall']:.2f}", r["detail"]))
+    widths = [max(len(row[i]) for row in rows) for i in range(5)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row[:5], widths)) + "  " + row[5]
+                     for row in rows)
+
+
+def batch(paths, out_dir, fmt="npz", workers=None, scheduler=None, force=False, overrides=None):
+    """Run scene files; returns ``(results, failed)`` in the order of ``paths``."""
+    os.makedirs(out_dir, exist_ok=True)
+    jobs, done = plan(paths, out_dir, fmt, force, overrides)
+    if scheduler:
+        ran = run_dask(jobs, scheduler)
+    else:
+        ran = run_local(jobs, workers or cores())
+    order = {os.path.basename(p): i for i, p in enumerate(paths)}
+    results = sorted(done + ran, key=lambda r: order[r["scene"]])
+    return results, sum(r["status"] in ("failed", "invalid") for r in results)

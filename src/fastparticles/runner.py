@@ -1,0 +1,184 @@
+"""Run a scene for the command line: record frames, show progress, report.
+
+Only the public Scene API is used (``run``, ``energy``, ``x``, ``v``, ``t``).
+The run goes one record interval at a time, each a ``scene.run`` to the
+interval's end, so fixed-step methods take exactly ``steps`` steps and an
+adaptive method lands on every record time.  The intervals depend only on
+the settings, never on whether a progress bar is shown.
+"""
+
+import dataclasses
+import inspect
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InstabilityError
+
+__all__ = ["RunFailed", "Report", "execute", "progress_bar"]
+
+
+class RunFailed(RuntimeError):
+    """A run could not finish (blow-up, non-finite state); the message says why."""
+
+
+@dataclass
+class Report:
+    """What a run did: particles, steps, simulated and wall time [s], energies."""
+
+    particles: int
+    steps: int
+    t: float
+    wall: float
+    first_wall: float
+    rate: float
+    energy_start: tuple
+    energy_end: tuple
+    frames: int
+
+    def lines(self):
+        e0, e1 = self.energy_start, self.energy_end
+        return [
+            f"particles          {self.particles}",
+            f"steps              {self.steps}",
+            f"simulated time     {self.t:.6g} s",
+            f"wall time          {self.wall:.3f} s (first record interval {self.first_wall:.3f} s:"
+            " includes kernel load/compile)",
+            f"particle-steps/s   {self.rate:.4g} (after the first record interval)",
+            f"frames recorded    {self.frames}",
+            f"energy start       kinetic {e0[0]:.6g} J, potential {e0[1]:.6g} J, "
+            f"total {e0[2]:.6g} J",
+            f"energy end         kinetic {e1[0]:.6g} J, potential {e1[1]:.6g} J, "
+            f"total {e1[2]:.6g} J",
+        ]
+
+
+class _NoBar:
+    def update(self, n):
+        pass
+
+    def close(self):
+        pass
+
+
+def progress_bar(total, show, desc="run"):
+    """A tqdm bar on stderr when ``show`` (True: required, "auto": on a terminal)."""
+    if show == "auto":
+        show = sys.stderr.isatty()
+        if show:
+            try:
+                import tqdm  # noqa: F401
+            except ImportError:
+                return _NoBar()
+    if not show:
+        return _NoBar()
+    from .outputs import need
+    tqdm = need("tqdm", "progress", "--progress")
+    return tqdm.tqdm(total=total, desc=desc, unit="step", file=sys.stderr, dynamic_ncols=True)
+
+
+def _tolerances(settings):
+    tol = {k: getattr(settings, k) for k in ("rtol", "atol") if getattr(settings, k) is not None}
+    if tol:
+        from .scene import Scene
+        params = inspect.signature(Scene.run).parameters
+        missing = [k for k in tol if k not in params and not any(
+            p.kind is p.VAR_KEYWORD for p in params.values())]
+        if missing:
+            raise RunFailed(f"run.{missing[0]}: this version's Scene.run takes no {missing[0]} "
+                            "(no adaptive method is installed); remove it")
+    return tol
+
+
+def execute(scene, settings, writer=None, progress=False, desc="run"):
+    """Run ``scene`` as ``settings`` say, writing frames to ``writer``.
+
+    Returns a :class:`Report`; raises :class:`RunFailed` when the state
+    blows up (the writer, used as a context manager, then discards its file).
+    """
+    tol = _tolerances(settings)
+    steps, every, dt = settings.n_steps(), settings.every(), settings.dt
+    t0, n = scene.t, scene.n
+    e0 = tuple(scene.energy())
+    bar = progress_bar(steps, progress, desc)
+    frames = 0
+
+    def record():
+        nonlocal frames
+        x = scene.x
+        if not np.all(np.isfinite(x)) or not np.all(np.isfinite(scene.v)):
+            raise RunFailed(f"the state became non-finite by t = {scene.t:.6g} s: the scene is "
+                            f"unstable with {settings.method} at dt = {dt:g}; use a smaller "
+                            "--dt or a more stable --method")
+        if writer is not None:
+            writer.write(scene.t, x, scene.v if settings.record_v else None)
+        frames += 1
+
+    done = taken = 0
+    start = time.perf_counter()
+    first = None
+    try:
+        record()
+        while done < steps:
+            c = min(every, steps - done)
+            traj = scene.run(t0 + (done + c) * dt, dt=dt, method=settings.method, **tol)
+            done += c
+            taken += traj.steps
+            record()
+            bar.update(c)
+            if first is None:
+                first = time.perf_counter()
+    except InstabilityError as e:
+        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {e}") from None
+    finally:
+        bar.close()
+    end = time.perf_counter()
+    first = end if first is None else first
+    rest = taken - min(every, steps)
+    rate = n * rest / (end - first) if rest > 0 and end > first else math.nan
+    return Report(particles=n, steps=taken, t=scene.t, wall=end - start, first_wall=first - start,
+                  rate=rate, energy_start=e0, energy_end=tuple(scene.energy()), frames=frames)
+
+
+def with_overrides(settings, **overrides):
+    """``settings`` with the given (non-None) command-line values in place.
+
+    ``t_end`` and ``steps`` replace each other: giving one drops the file's other.
+    """
+    values = {k: v for k, v in overrides.items() if v is not None}
+    if "t_end" in values:
+        values["steps"] = None
+    if "steps" in values:
+        values["t_end"] = None
+    return dataclasses.replace(settings, **values)
+
+
+def run_file(path, out=None, fmt=None, progress=False, **overrides):
+    """Load, check, build and run the scene file ``path``; write ``out`` if given.
+
+    Returns ``(spec, settings, report)``.  Raises ``SceneFileError`` for a
+    bad file (nothing has run), ``RunFailed`` when the run fails (nothing is
+    left under ``out``).
+    """
+    from . import outputs, scenefile
+
+    spec = scenefile.load(path)
+    settings = with_overrides(spec.run, **overrides)
+    if out is not None:
+        fmt = outputs.format_for(out, fmt)
+    try:
+        scene, springs = scenefile.build(spec)
+    except (ValueError, TypeError) as e:
+        raise scenefile.SceneFileError(path, [f"cannot build the scene: {e}"]) from None
+    if out is None:
+        return spec, settings, execute(scene, settings, None, progress, spec.stem)
+    meta = {"scene": str(path), "method": settings.method, "dt": settings.dt,
+            "steps": settings.n_steps(), "record_every": settings.every(),
+            "dtype": spec.scene["dtype"]}
+    with outputs.open_writer(fmt, out, scene.n, scene.dtype, settings.record_v,
+                             springs, meta) as writer:
+        report = execute(scene, settings, writer, progress, spec.stem)
+    return spec, settings, report
