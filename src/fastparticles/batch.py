@@ -95,7 +95,9 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
         try:
             scenefile.load(p)
         except scenefile.SceneFileError as e:
-            done.append(_result(job, "invalid", "; ".join(e.problems)))
+            more = len(e.problems) - 1
+            done.append(_result(job, "invalid", e.problems[0] + (
+                f" (and {more} more: fastparticles validate {p})" if more else "")))
             continue
         if os.path.exists(job.out) and not force:
             done.append(_result(job, "skipped", "output exists (use --force to rerun)"))

@@ -277,6 +277,9 @@ def _particle_block(table, where, problems):
 
 def _block_size(block, base, where, problems):
     kind = block["kind"]
+    key = {"box": "count", "grid": "shape", "cloth": "shape", "file": "path"}[kind]
+    if key not in block:  # already reported
+        return None
     if kind == "box":
         return block["count"]
     if kind in ("grid", "cloth"):
