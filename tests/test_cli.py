@@ -55,6 +55,13 @@ def test_run_without_a_scene_runs_the_demo():
     assert "gravity" in r.stdout  # the plan is shown
 
 
+def test_demo_writes_an_output(tmp_path):
+    r = cli("run", "--rain", 10, "--steps", 4, "--record-every", 2, "--out", tmp_path / "d.npz")
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "d.npz") as d:
+        assert d["x"].shape == (3, 1610, 3)
+
+
 def test_run_a_file_writes_its_frames(chain, tmp_path):
     out = tmp_path / "chain.npz"
     r = cli("run", chain, "--out", out)

@@ -44,8 +44,10 @@ def cores():
 
 
 def _result(job, status, detail, **more):
-    return dict(scene=job.name, status=status, detail=detail, particles=None, steps=None,
-                wall=None, **more)
+    r = dict(scene=job.name, status=status, detail=detail, particles=None, steps=None,
+             wall=None)
+    r.update(more)
+    return r
 
 
 def _set_threads(threads):
@@ -64,7 +66,7 @@ def run_job(job, threads=None):
         _, _, rep = runner.run_file(job.scene, job.out, job.fmt, False, **job.overrides)
     except (scenefile.SceneFileError, runner.RunFailed, outputs.MissingExtra) as e:
         return _result(job, "failed", str(e).splitlines()[0], wall=time.perf_counter() - start,
-                       **{k: v for k, v in where.items()})
+                       **where)
     except Exception as e:  # any other error is still this scene's alone
         return _result(job, "failed", f"{type(e).__name__}: {e}",
                        wall=time.perf_counter() - start, **where)
@@ -130,6 +132,8 @@ def run_local(jobs, workers, fn=run_job):
                 results.append(fut.result())
             except BrokenProcessPool:
                 broken.append(futures[fut])
+            except Exception as e:  # e.g. a result that cannot be sent back
+                results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
     for job in broken:
         with _pool(1, threads) as ex:
             try:

@@ -1,0 +1,210 @@
+"""Batch runs: isolation, resume, thread budget, a crash, and a real Dask cluster."""
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fastparticles import batch
+
+GOOD = """
+[run]
+dt = 0.001
+steps = {steps}
+record_every = 5
+[gravity]
+g = [0.0, 0.0, -9.81]
+[[particles]]
+kind = "box"
+count = 50
+low = [0.0, 0.0, 0.5]
+high = [1.0, 1.0, 1.5]
+seed = {seed}
+[[planes]]
+normal = [0.0, 0.0, 1.0]
+restitution = 0.5
+"""
+BLOWUP = """
+[run]
+method = "euler"
+dt = 0.1
+steps = 400
+[[particles]]
+kind = "grid"
+shape = [2, 1, 1]
+spacing = 1.0
+[[springs]]
+pairs = [[0, 1]]
+ks = 1e4
+kd = 0.0
+rest = 2.0
+"""
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "fastparticles.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def scenes(tmp_path):
+    d = tmp_path / "scenes"
+    d.mkdir()
+    (d / "a.toml").write_text(GOOD.format(steps=20, seed=1))
+    (d / "b.toml").write_text(GOOD.format(steps=30, seed=2))
+    (d / "boom.toml").write_text(BLOWUP)
+    (d / "typo.toml").write_text(GOOD.format(steps=20, seed=3).replace("seed =", "sed ="))
+    return d
+
+
+def test_failures_are_isolated_and_named_then_resume(scenes, tmp_path):
+    out = tmp_path / "out"
+    files = [scenes / n for n in ("a.toml", "boom.toml", "typo.toml", "b.toml")]
+    r = cli("batch", *files, "--out", out, "--workers", 2)
+    assert r.returncode == 1, r.stdout + r.stderr
+    lines = {ln.split()[0]: ln for ln in r.stdout.splitlines()[1:]}
+    assert lines["a.toml"].split()[1] == "ok" and lines["b.toml"].split()[1] == "ok"
+    assert "failed" in lines["boom.toml"] and "non-finite" in lines["boom.toml"]
+    assert "invalid" in lines["typo.toml"] and "did you mean 'seed'" in lines["typo.toml"]
+    assert "2 of 4 scenes failed" in r.stderr
+    assert sorted(os.listdir(out)) == ["a.npz", "b.npz"]  # no partial files either
+    with np.load(out / "b.npz") as d:
+        assert d["x"].shape == (7, 50, 3)
+
+    # fix the typo and rerun: finished scenes are skipped, the fixed one runs
+    mtime = os.stat(out / "a.npz").st_mtime_ns
+    (scenes / "typo.toml").write_text(GOOD.format(steps=20, seed=3))
+    r = cli("batch", scenes / "a.toml", scenes / "typo.toml", scenes / "b.toml", "--out", out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = {ln.split()[0]: ln.split()[1] for ln in r.stdout.splitlines()[1:]}
+    assert lines == {"a.toml": "skipped", "typo.toml": "ok", "b.toml": "skipped"}
+    assert os.stat(out / "a.npz").st_mtime_ns == mtime
+
+    r = cli("batch", scenes / "a.toml", "--out", out, "--force", "--steps", 10)
+    assert r.returncode == 0 and "ok" in r.stdout
+    with np.load(out / "a.npz") as d:
+        assert d["t"][-1] == pytest.approx(0.01)
+
+
+def test_duplicate_stems_are_refused(scenes, tmp_path):
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "a.toml").write_text(GOOD.format(steps=5, seed=0))
+    r = cli("batch", scenes / "a.toml", other / "a.toml", "--out", tmp_path / "out")
+    assert r.returncode == 2 and "would all write a.npz" in r.stderr
+    assert not (tmp_path / "out" / "a.npz").exists()
+
+
+def jobs_for(scenes, out, names):
+    todo, done = batch.plan([scenes / n for n in names], out, "npz")
+    assert done == []
+    return todo
+
+
+def test_workers_share_the_cache_and_split_the_cores(scenes, tmp_path):
+    jobs = jobs_for(scenes, tmp_path, ["a.toml", "b.toml"])
+    results = batch.run_local(jobs, workers=2)
+    assert [r["status"] for r in results] == ["ok", "ok"]
+    import numba
+    assert {r["cache_dir"] for r in results} == {numba.config.CACHE_DIR or "(next to the kernels)"}
+    workers = len({r["pid"] for r in results})
+    assert all(r["threads"] * workers <= max(batch.cores(), workers) for r in results)
+    assert all(r["pid"] != os.getpid() for r in results)
+
+
+def crash_on_boom(job, threads=None):
+    """A job function whose worker process dies on one scene (as the OOM killer would)."""
+    if job.name == "boom.toml":
+        os._exit(9)
+    return batch.run_job(job, threads)
+
+
+def test_a_crashing_worker_fails_only_its_own_scene(scenes, tmp_path):
+    jobs = jobs_for(scenes, tmp_path, ["a.toml", "boom.toml", "b.toml"])
+    results = {r["scene"]: r for r in batch.run_local(jobs, workers=2, fn=crash_on_boom)}
+    assert results["a.toml"]["status"] == "ok" and results["b.toml"]["status"] == "ok"
+    assert results["boom.toml"]["status"] == "failed"
+    assert "worker process died" in results["boom.toml"]["detail"]
+    assert sorted(os.listdir(tmp_path)) == ["a.npz", "b.npz", "scenes"]
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate, seconds, what):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise TimeoutError(f"{what} did not happen within {seconds} s")
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory):
+    """A Dask scheduler and two one-thread workers on 127.0.0.1, torn down after."""
+    pytest.importorskip("distributed")
+    from distributed import Client
+
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    common = ["--no-dashboard"]
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--host", "127.0.0.1", "--port", str(port), *common],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "2",
+             "--nthreads", "1", "--local-directory", str(tmp_path_factory.mktemp("worker-space")), *common],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+
+        def two_workers():
+            try:
+                with Client(address, timeout=2) as c:
+                    return len(c.scheduler_info()["workers"]) == 2
+            except OSError:
+                return False
+        wait_for(two_workers, 90, "the Dask cluster starting")
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=20)
+
+
+def test_dask_cluster_outputs_equal_the_local_pool(scenes, tmp_path, dask_cluster):
+    files = [scenes / n for n in ("a.toml", "b.toml", "boom.toml")]
+    r = cli("batch", *files, "--out", tmp_path / "local", "--workers", 2)
+    assert r.returncode == 1
+    r = cli("batch", *files, "--out", tmp_path / "dask", "--scheduler", dask_cluster,
+            timeout=240)
+    assert r.returncode == 1, r.stdout + r.stderr
+    lines = {ln.split()[0]: ln.split()[1] for ln in r.stdout.splitlines()[1:]}
+    assert lines == {"a.toml": "ok", "b.toml": "ok", "boom.toml": "failed"}
+    assert sorted(os.listdir(tmp_path / "dask")) == ["a.npz", "b.npz"]
+    for name in ("a.npz", "b.npz"):
+        with np.load(tmp_path / "local" / name) as x, np.load(tmp_path / "dask" / name) as y:
+            for key in ("t", "x", "springs"):
+                np.testing.assert_array_equal(x[key], y[key])
+
+
+def test_dask_workers_split_the_cores_and_share_the_cache(scenes, tmp_path, dask_cluster):
+    jobs = jobs_for(scenes, tmp_path, ["a.toml", "b.toml"])
+    results = batch.run_dask(jobs, dask_cluster)
+    assert sorted(r["status"] for r in results) == ["ok", "ok"]
+    import numba
+    assert {r["cache_dir"] for r in results} == {numba.config.CACHE_DIR or "(next to the kernels)"}
+    # two one-thread Dask workers on this machine: each scene gets cores // 2 threads
+    assert all(r["threads"] == max(1, batch.cores() // 2) for r in results)
