@@ -49,11 +49,12 @@ def generic(scene, method, dt, n):
     plan = scene.plan(method)
     st = scene._state
     integ = integrators.get(method)
+    system = integrators.as_system(plan, st)
     t0 = st.t
     for i in range(n):
-        plan.before_step(st.xs, st.vs)
-        integ.step(plan, st, t0 + i * dt, dt)
-        plan.after_step(st.xs, st.vs, dt)
+        system.before_step(st)
+        integ.step(system, st, t0 + i * dt, dt)
+        system.after_step(st, dt)
     st.t = t0 + n * dt
 
 

@@ -190,7 +190,14 @@ GUARD = textwrap.dedent("""
     def gather_ok(fs, ptr, spring, sign, f):
         assert ptr.shape[0] == f.shape[1] + 1 and (spring.size == 0 or spring.max() < fs.shape[1])
 
-    for tw, check in ((kf.spring_forces, springs_ok), (kf.spring_gather, gather_ok)):
+    def one_pass_ok(xs, vs, mass, inv_mass, gx, gy, gz, k, drag, ptr, other, *rest):
+        n = xs.shape[1]
+        assert ptr.shape[0] == n + 1 and ptr[-1] == other.shape[0]
+        assert other.size == 0 or (other.min() >= 0 and other.max() < n), \
+            "bad spring index reached the one-pass kernel"
+
+    for tw, check in ((kf.spring_forces, springs_ok), (kf.spring_gather, gather_ok),
+                      (kf.derivative_springs, one_pass_ok)):
         tw.serial = guard(tw.serial, check)
         tw.parallel = guard(tw.parallel, check)
 

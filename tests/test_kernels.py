@@ -153,15 +153,18 @@ def test_explicit_free(rng, dtype, variant, symplectic):
     planes, arrays = plane_set(dtype)
     v_rest = dtype.type(2 * 9.81 * dt)
     xs, vs = soa(x, dtype), soa(v, dtype)
-    getattr(fused.explicit_free, variant)(xs, vs, m, inv, *(dtype.type(c) for c in g),
+    getattr(fused.explicit_free, variant)(*xs, *vs, m, inv, *(dtype.type(c) for c in g),
                                           dtype.type(k), *arrays, v_rest, dtype.type(dt),
-                                          steps, symplectic)
+                                          steps, symplectic, True)
     nplanes = [tuple(np.asarray(c, dtype) for c in p) for p in planes]
     step = naive.symplectic_euler_step if symplectic else naive.euler_step
-    wx, wv = x.astype(float), v.astype(float)
+    # The reference in the kernel's own precision: a float64 reference can
+    # decide a borderline contact differently from float32 arithmetic.
+    wx, wv = x.copy(), v.copy()
     for _ in range(steps):
-        wx, wv = step(wx, wv, 0.0, dt, m.astype(float), inv.astype(float), g=g, k=k)
-        wx, wv = naive.collide(wx, wv, inv, nplanes, float(v_rest))
+        wx, wv = step(wx, wv, 0.0, dtype.type(dt), m, inv, g=tuple(dtype.type(c) for c in g),
+                      k=dtype.type(k))
+        wx, wv = naive.collide(wx, wv, inv, nplanes, v_rest)
     t = dict(rtol=1e-10, atol=1e-10) if dtype == np.float64 else dict(rtol=1e-3, atol=1e-3)
     np.testing.assert_allclose(xs.T, wx, **t)
     np.testing.assert_allclose(vs.T, wv, **t)

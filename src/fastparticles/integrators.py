@@ -112,7 +112,8 @@ class Integrator:
 
     def fused_with(self, plan):
         """Whether this method runs as one fused pass for this plan."""
-        return self.fused_flag is not None and bool(getattr(plan, "independent", False))
+        return (self.fused_flag is not None and not hasattr(plan, "rhs")
+                and bool(getattr(plan, "independent", False)))
 
     def check_system(self, system):
         if not (self.first_order_ok or system.second_order):
@@ -128,7 +129,8 @@ class Integrator:
         if self.fused_with(plan):
             plan.before_step(state.xs, state.vs)
             self._fused(plan, state, dt, n)
-        elif self.fused_flag is not None:
+        elif self.fused_flag is not None and not hasattr(plan, "rhs"):
+            # A scene's coupled particles (a system such as tracers steps generically).
             for i in range(n):
                 plan.before_step(state.xs, state.vs)
                 self._step_fused(plan, state, t0 + i * dt, dt)
@@ -151,7 +153,6 @@ class Integrator:
         kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
                *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
                self.fused_flag, plan.drag is not None)
-
 
     def _step_fused(self, plan, state, t, dt):
         # Coupled particles: the derivative, then update and planes in one
