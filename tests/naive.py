@@ -49,10 +49,11 @@ def accel(f, inv_mass):
     return f * inv_mass[:, None]
 
 
-def collide(x, v, inv_mass, planes, v_rest):
+def collide(x, v, inv_mass, planes, v_rest, drift=0.0):
     """Point-plane response of NUMERICS.md, one particle and plane at a time.
 
-    planes: list of (P, N, kr, mu) with N a unit vector.
+    planes: list of (P, N, kr, mu) with N a unit vector.  ``drift``: the
+    position gives back ``drift`` times the tangential velocity friction takes.
     """
     x = x.copy()
     v = v.copy()
@@ -76,7 +77,9 @@ def collide(x, v, inv_mass, planes, v_rest):
                 vn_new, impulse = -kr * vn, (1 + kr) * -vn
             speed_t = np.linalg.norm(vt)
             if mu > 0:
-                vt = vt * max(0.0, 1 - mu * impulse / speed_t) if speed_t > 0 else vt * 0
+                new_t = vt * max(0.0, 1 - mu * impulse / speed_t) if speed_t > 0 else vt * 0
+                x[i] = x[i] + drift * (new_t - vt)
+                vt = new_t
             v[i] = vt + vn_new * N
     return x, v
 

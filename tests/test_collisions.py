@@ -89,7 +89,7 @@ def test_no_friction_keeps_tangential_speed():
 
 
 @pytest.mark.parametrize("path", PATHS)
-@pytest.mark.parametrize("method", EULERS)
+@pytest.mark.parametrize("method", fp.methods())
 def test_resting_contact_no_jitter_no_sinking(method, path, rng):
     n = 500
     x = np.column_stack([rng.uniform(0, 1, n), rng.uniform(0, 1, n), np.zeros(n)])
@@ -103,7 +103,7 @@ def test_resting_contact_no_jitter_no_sinking(method, path, rng):
     np.testing.assert_array_equal(s.v, np.zeros_like(x))
 
 
-@pytest.mark.parametrize("method", EULERS)
+@pytest.mark.parametrize("method", fp.methods())
 def test_resting_on_tilted_plane_with_friction_does_not_sink(method):
     N = np.array([0.0, 0.3, 1.0]) / np.linalg.norm([0.0, 0.3, 1.0])
     s = fp.Scene()
@@ -112,10 +112,11 @@ def test_resting_on_tilted_plane_with_friction_does_not_sink(method):
     s.add(fp.Plane(normal=N, restitution=0.5, friction=1.0))  # tan 16.7 deg < mu: sticks
     s.step(1e-3, n=3000, method=method)
     assert abs(np.dot(s.x[0], N)) < 1e-12
-    assert np.linalg.norm(s.x[0]) < 1e-4
+    # Without the friction drift correction symplectic Euler crept 8e-3 m here.
+    assert np.linalg.norm(s.x[0]) < 1e-9
 
 
-@pytest.mark.parametrize("method", EULERS)
+@pytest.mark.parametrize("method", fp.methods())
 def test_closed_box_holds_particles(method, rng):
     n = 2000
     s = fp.Scene()

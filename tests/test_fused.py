@@ -54,7 +54,7 @@ def generic(scene, method, dt, n):
     for i in range(n):
         system.before_step(st)
         integ.step(system, st, t0 + i * dt, dt)
-        system.after_step(st, dt)
+        system.after_step(st, dt, integ.contact_drift * dt)
     st.t = t0 + n * dt
 
 

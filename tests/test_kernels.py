@@ -131,9 +131,10 @@ def test_planes(rng, dtype, variant):
     planes, arrays = plane_set(dtype)
     v_rest = dtype.type(0.05)
     xs, vs = soa(x, dtype), soa(v, dtype)
-    getattr(collisions.planes, variant)(xs, vs, inv, *arrays, v_rest)
+    drift = dtype.type(0.01)
+    getattr(collisions.planes, variant)(xs, vs, inv, *arrays, v_rest, drift)
     nplanes = [tuple(np.asarray(c, dtype) for c in p) for p in planes]
-    wx, wv = naive.collide(x, v, inv, nplanes, v_rest)
+    wx, wv = naive.collide(x, v, inv, nplanes, v_rest, drift)
     np.testing.assert_allclose(xs.T, wx, **tol(dtype))
     np.testing.assert_allclose(vs.T, wv, **tol(dtype))
     moved = np.any(wx != x, axis=1)
@@ -164,7 +165,7 @@ def test_explicit_free(rng, dtype, variant, symplectic):
     for _ in range(steps):
         wx, wv = step(wx, wv, 0.0, dtype.type(dt), m, inv, g=tuple(dtype.type(c) for c in g),
                       k=dtype.type(k))
-        wx, wv = naive.collide(wx, wv, inv, nplanes, v_rest)
+        wx, wv = naive.collide(wx, wv, inv, nplanes, v_rest, dtype.type(dt) if symplectic else 0)
     t = dict(rtol=1e-10, atol=1e-10) if dtype == np.float64 else dict(rtol=1e-3, atol=1e-3)
     np.testing.assert_allclose(xs.T, wx, **t)
     np.testing.assert_allclose(vs.T, wv, **t)

@@ -8,7 +8,7 @@ An integrator never computes a force.  It steps a *system*, an object with
 - ``pack(state, y)`` / ``unpack(y, state)``: state <-> ``y`` of shape
   (rows, n);
 - ``rhs(t, y, dy)``: ``dy = F(y, t)``, the notes' derivative;
-- ``before_step(state)`` (pins), ``after_step(state, dt)`` (planes), and
+- ``before_step(state)`` (pins), ``after_step(state, dt, drift)`` (planes), and
   ``alters_state`` (whether ``after_step`` may change the state);
 - for second-order systems only: ``accel(xs, vs, t, a)``, the acceleration.
 
@@ -72,8 +72,8 @@ class ParticleSystem:
     def before_step(self, state):
         self.plan.before_step(state.xs, state.vs)
 
-    def after_step(self, state, dt):
-        self.plan.after_step(state.xs, state.vs, dt)
+    def after_step(self, state, dt, drift=0.0):
+        self.plan.after_step(state.xs, state.vs, dt, drift)
 
 
 def as_system(plan, state):
@@ -106,6 +106,11 @@ class Integrator:
     #: For fused explicit methods: the ``symplectic`` flag of
     #: ``kernels.fused.explicit_free``; None when there is no fused kernel.
     fused_flag = None
+    #: The part of a step's velocity change that its position update uses,
+    #: as a fraction of dt, under constant acceleration (0: forward Euler,
+    #: 1: symplectic/implicit Euler, 1/2: Verlet and Runge-Kutta).  Friction
+    #: at a plane takes that motion back out (``collisions.collide_one``).
+    contact_drift = 0.5
 
     def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -141,7 +146,7 @@ class Integrator:
             for i in range(n):
                 system.before_step(state)
                 self.step(system, state, t0 + i * dt, dt)
-                system.after_step(state, dt)
+                system.after_step(state, dt, self.contact_drift * dt)
         state.t = t0 + n * dt
 
     def _begin(self, system, state):
@@ -255,6 +260,7 @@ class ForwardEuler(ExplicitRK):
     Order 1."""
 
     name = "euler"
+    contact_drift = 0.0
     order = 1
     fused_flag = False
     b = (1.0,)
@@ -268,6 +274,7 @@ class SymplecticEuler(Integrator):
     while ``omega dt < 2``.  Particles only."""
 
     name = "symplectic_euler"
+    contact_drift = 1.0
     order = 1
     fused_flag = True
     first_order_ok = False
@@ -453,7 +460,7 @@ class DormandPrince(ExplicitRK):
                 h_next = max(h_next, h_prop)  # a step cut to land says little
             system.unpack(y1, state)
             state.t = t
-            system.after_step(state, h)
+            system.after_step(state, h, self.contact_drift * h)
             if system.alters_state:
                 system.before_step(state)
                 system.pack(state, w.y0)
@@ -513,6 +520,7 @@ class ImplicitEuler(Integrator):
     """
 
     name = "implicit_euler"
+    contact_drift = 1.0
     order = 1
     first_order_ok = False
     cg_tol = None

@@ -233,8 +233,10 @@ class Plan:
         with np.errstate(over="ignore"):
             return self.dtype.type(min(2.0 * g * dt, np.finfo(self.dtype).max))
 
-    def after_step(self, xs, vs, dt):
-        """Collisions with every plane, after each step of every method."""
+    def after_step(self, xs, vs, dt, drift=0.0):
+        """Collisions with every plane, after each step of every method;
+        ``drift`` [s] as in ``kernels.collisions.collide_one``."""
         if self.planes is not None:
             p = self.planes
-            self._collide(xs, vs, self.inv_mass, p.pp, p.pn, p.kr, p.mu, self.v_rest(dt))
+            self._collide(xs, vs, self.inv_mass, p.pp, p.pn, p.kr, p.mu, self.v_rest(dt),
+                          self.dtype.type(drift))

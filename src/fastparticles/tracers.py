@@ -43,7 +43,7 @@ class FieldSystem:
     def before_step(self, state):
         pass
 
-    def after_step(self, state, dt):
+    def after_step(self, state, dt, drift=0.0):
         pass
 
 

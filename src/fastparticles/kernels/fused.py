@@ -86,11 +86,12 @@ def _touching(X, Y, Z, inv_mass, px, py, pz, nx, ny, nz):
 
 
 @jit
-def _collide_block(X, Y, Z, VX, VY, VZ, inv_mass, px, py, pz, nx, ny, nz, kr, mu, v_rest):
+def _collide_block(X, Y, Z, VX, VY, VZ, inv_mass, px, py, pz, nx, ny, nz, kr, mu, v_rest,
+                   drift):
     """``collide_one`` for every free particle of the block (if-converted)."""
     for i in range(X.shape[0]):
         x, y, z, vx, vy, vz = collide_one(X[i], Y[i], Z[i], VX[i], VY[i], VZ[i],
-                                          px, py, pz, nx, ny, nz, kr, mu, v_rest)
+                                          px, py, pz, nx, ny, nz, kr, mu, v_rest, drift)
         if inv_mass[i] != 0:
             X[i] = x
             Y[i] = y
@@ -135,6 +136,7 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
     blocks = (n + BLOCK - 1) // BLOCK
     # The first plane's contact test runs inside the integration loop.
     zero = dt - dt
+    drift = dt if symplectic else zero  # see collisions.collide_one
     p0x = p0y = p0z = n0x = n0y = n0z = zero
     if n_planes > 0:
         p0x = pp[0, 0]
@@ -157,11 +159,11 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
         for _ in range(n_steps):
             hits = _integrate(x, y, z, vx, vy, vz, m, w, gx, gy, gz, k, dt, symplectic, drag,
                               n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)
-            _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits)
+            _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits)
 
 
 @jit
-def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits0):
+def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits0):
     """Every plane, in order, against one block; ``hits0`` is the first
     plane's contact count, already taken by the integration loop."""
     for p in range(pp.shape[0]):
@@ -175,7 +177,8 @@ def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits0):
         if p > 0:
             hits = _touching(x, y, z, w, px, py, pz, nx, ny, nz)
         if hits:
-            _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz, kr[p], mu[p], v_rest)
+            _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz, kr[p], mu[p], v_rest,
+                           drift)
 
 
 @jit
@@ -228,6 +231,7 @@ def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, pp, pn, kr, mu, v
     n_planes = pp.shape[0]
     blocks = (n + BLOCK - 1) // BLOCK
     zero = dt - dt
+    drift = dt if symplectic else zero  # see collisions.collide_one
     p0x = p0y = p0z = n0x = n0y = n0z = zero
     if n_planes > 0:
         p0x = pp[0, 0]
@@ -248,4 +252,4 @@ def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, pp, pn, kr, mu, v
         w = inv_mass[lo:hi]
         hits = _update(x, y, z, vx, vy, vz, AX[lo:hi], AY[lo:hi], AZ[lo:hi], w, dt, symplectic,
                        n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)
-        _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, hits)
+        _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits)
