@@ -6,6 +6,8 @@ nothing is shared with the package's kernels.
 
 import numpy as np
 
+import naive
+
 
 def accel(x, v, mass, inv_mass, g=None, k=0.0, pairs=None, ks=None, kd=None, rest=None):
     """a = f / m for gravity, drag and damped springs; (N, 3) arrays."""
@@ -14,15 +16,7 @@ def accel(x, v, mass, inv_mass, g=None, k=0.0, pairs=None, ks=None, kd=None, res
         f += mass[:, None] * np.asarray(g)[None, :]
     f -= k * v
     if pairs is not None:
-        for s, (i, j) in enumerate(pairs):
-            l = x[i] - x[j]
-            L = np.linalg.norm(l)
-            if L == 0:
-                continue
-            ldot = v[i] - v[j]
-            fa = -(ks[s] * (L - rest[s]) + kd[s] * ldot.dot(l) / L) * l / L
-            f[i] += fa
-            f[j] -= fa
+        f += naive.springs(x, v, pairs, ks, kd, rest)
     return f * inv_mass[:, None]
 
 
