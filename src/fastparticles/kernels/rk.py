@@ -11,21 +11,40 @@ import numpy as np
 from .._jit import jit, prange, twin
 
 
+#: Elements per block of ``combine``: a block of y0, out and the stage rows
+#: stays in L1/L2 while the stages are summed.
+BLOCK = 2048
+
+
 @twin
 def combine(y0, h, k, coef, nk, out):
     """``out = y0 + h * sum_{j < nk} coef[j] k[j]`` (zero coefficients skipped).
 
     y0, out (L,); k (S, L); coef (S,) in the state's dtype; h a scalar of it.
-    With one stage and ``coef = [1]`` this is ``y0 + h k0``, the same
-    operations (and bits) as ``y0 += h * k0``.
+    Per element the sum runs over j in order from 0, then ``y0 + h * sum``:
+    with one stage and ``coef = [1]`` this is ``y0 + h k0``, the same
+    operations (and bits) as ``y0 += h * k0``.  The stage loop is outside
+    the element loop so that the element loops vectorise.
     """
-    for i in prange(y0.shape[0]):
-        acc = k[0, i] - k[0, i]
+    n = y0.shape[0]
+    zero = h - h
+    blocks = (n + BLOCK - 1) // BLOCK
+    for b in prange(blocks):
+        lo = b * BLOCK
+        hi = min(lo + BLOCK, n)
+        o = out[lo:hi]
+        # range over the view's length: LLVM then knows i >= 0 and vectorises.
+        for i in range(o.shape[0]):
+            o[i] = zero
         for j in range(nk):
             c = coef[j]
             if c != 0:
-                acc += c * k[j, i]
-        out[i] = y0[i] + h * acc
+                kj = k[j, lo:hi]
+                for i in range(o.shape[0]):
+                    o[i] += c * kj[i]
+        y = y0[lo:hi]
+        for i in range(o.shape[0]):
+            o[i] = y[i] + h * o[i]
 
 
 @jit
@@ -38,15 +57,25 @@ def error_norm(y0, y1, k, e, h, rtol, atol):
     if n == 0:
         return 0.0
     s = 0.0
-    for i in range(n):
-        acc = 0.0
+    est = np.empty(min(n, BLOCK))
+    # Per block: the estimate with the stage loop outside (vectorised), then
+    # the sum of squares in element order, serially (a fixed order).
+    for lo in range(0, n, BLOCK):
+        m = min(BLOCK, n - lo)
+        for i in range(m):
+            est[i] = 0.0
         for j in range(k.shape[0]):
             c = np.float64(e[j])
             if c != 0:
-                acc += c * np.float64(k[j, i])
-        sc = atol + rtol * max(abs(np.float64(y0[i])), abs(np.float64(y1[i])))
-        q = h * acc / sc
-        s += q * q
+                kj = k[j, lo:lo + m]
+                for i in range(m):
+                    est[i] += c * np.float64(kj[i])
+        a = y0[lo:lo + m]
+        b = y1[lo:lo + m]
+        for i in range(m):
+            sc = atol + rtol * max(abs(np.float64(a[i])), abs(np.float64(b[i])))
+            q = h * est[i] / sc
+            s += q * q
     r = (s / n) ** 0.5
     if not np.isfinite(r):
         return np.inf
