@@ -9,6 +9,7 @@ working-set size, measured in the same run.
 
 import os
 import subprocess
+import time
 
 import numba
 import pytest
@@ -45,15 +46,20 @@ def machine():
 
 def run_bench(benchmark, fn, *, particles, steps, rounds, info, traffic=None):
     """Time ``fn()`` (one call = ``steps`` steps of ``particles``) and
-    record rates.  ``traffic``: bytes moved per particle-step, STREAM's
+    record rates; the first, untimed call (kernels compiled or loaded from
+    Numba's cache, pages touched) is reported apart as ``first_call_s``.
+    ``traffic``: bytes moved per particle-step, STREAM's
     counting, when known; then the triad of the same size gives the bound."""
+    t = time.perf_counter()
     fn()  # warm: loads or compiles the kernels, touches the pages
+    first = time.perf_counter() - t
     benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=0)
     best = benchmark.stats.stats.min
     rate = particles * steps / best
     benchmark.extra_info.update(info)
     benchmark.extra_info.update(particles=particles, steps_per_call=steps,
-                                particle_steps_per_s=rate, load_1min=os.getloadavg()[0])
+                                particle_steps_per_s=rate, load_1min=os.getloadavg()[0],
+                                first_call_s=first)
     if traffic is not None and traffic * particles >= 64 << 20:
         # Only where the working set is far beyond the 4 MiB L2: below that
         # the step is bound by launch overhead and caches, not by memory.

@@ -56,6 +56,63 @@ def table(data):
     return "\n".join(out)
 
 
+def _find(rows, **kw):
+    return [r for r in rows if all(r.get(k) == v for k, v in kw.items())]
+
+
+def goals(data):
+    """The issue's benchmark goals, each with the measured value and
+    whether it is met (None where the run did not measure it)."""
+    rows = [b["extra_info"] for b in data["benchmarks"]]
+    out = []
+    r = _find(rows, scene="rain", path="time-fused", method="euler", dtype="float64",
+              particles=10**6)
+    out.append(("rain 1e6 float64 forward Euler time-fused >= 2000 M particle-steps/s",
+                f"{r[0]['particle_steps_per_s'] / 1e6:,.0f} M/s" if r else "not run",
+                r[0]["particle_steps_per_s"] >= 2e9 if r else None))
+    fr = [x for x in rows if "fraction_of_bound" in x]
+    if fr:
+        worst = min(fr, key=lambda x: x["fraction_of_bound"])
+        out.append(("per-step kernels >= 90% of the triad bound",
+                    ", ".join(f"{x['scene']} {x['dtype']} {x['particles']:.0e}: "
+                              f"{100 * x['fraction_of_bound']:.0f}%" for x in fr),
+                    worst["fraction_of_bound"] >= 0.9))
+    else:
+        out.append(("per-step kernels >= 90% of the triad bound", "not run", None))
+    r = _find(rows, scene="cloth", path="per-step", method="symplectic_euler",
+              dtype="float64", particles=10**6)
+    out.append(("cloth 1e6 symplectic Euler >= 50 M particle-steps/s",
+                f"{r[0]['particle_steps_per_s'] / 1e6:,.1f} M/s" if r else "not run",
+                r[0]["particle_steps_per_s"] >= 5e7 if r else None))
+    r = [x for x in rows if x.get("particles") == 10**8 and "step_peak_over_state" in x]
+    if r:
+        m = r[0]
+        out.append(("1e8 float32: steps within 24 GiB, peak <= 1.3x state above the interpreter",
+                    f"state {m['state_GiB']:.2f} GiB, stepping peak {m['step_peak_GiB']:.2f} GiB "
+                    f"({m['step_peak_over_state']:.2f}x), building peak "
+                    f"{m['build_peak_GiB']:.2f} GiB ({m['build_peak_over_state']:.2f}x)",
+                    m["step_peak_over_state"] <= 1.3 and m["step_peak_GiB"] < 24))
+    else:
+        out.append(("1e8 float32 within 24 GiB, peak <= 1.3x state", "not run", None))
+    r = [x for x in rows if "warm_first_step_s" in x]
+    if r:
+        c = r[0]
+        out.append(("fresh process, warm cache: start to first demo step <= 0.5 s",
+                    f"{c['warm_first_step_best_s']:.2f} s best, {c['warm_first_step_s']:.2f} s "
+                    f"median (floor: import numba + first cached call "
+                    f"{c.get('floor_first_cached_call_best_s', float('nan')):.2f} s best; compile on an empty "
+                    f"cache {c['compile_s']:.1f} s)",
+                    c["warm_first_step_best_s"] <= 0.5))
+    return out
+
+
+def goals_table(data):
+    yes = {True: "met", False: "**not met**", None: "not measured"}
+    lines = ["| goal | measured | |", "|---|---|---|"]
+    lines += [f"| {g} | {m} | {yes[ok]} |" for g, m, ok in goals(data)]
+    return "\n".join(lines)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m bench.report")
     p.add_argument("--quick", action="store_true", help="the CI tier only")
@@ -66,10 +123,20 @@ def main(argv=None):
     with open(path) as fh:
         data = json.load(fh)
     m = machine()
-    print(f"\nMachine: {m['cpu']}, {m['cpus']} CPUs, {m['threads']} Numba threads; "
-          f"load average (1 min) {load0[0]:.2f} before, {os.getloadavg()[0]:.2f} after")
-    print(f"Command: python -m bench.report{' --quick' if args.quick else ''}\n")
+    loads = [b["extra_info"]["load_1min"] for b in data["benchmarks"]
+             if "load_1min" in b["extra_info"]]
+    print(f"\nMachine: {m['cpu']}, {m['cpus']} CPUs, {m['threads']} Numba threads")
+    if loads:
+        print(f"Load average (1 min) during the run: min {min(loads):.2f}, "
+              f"median {sorted(loads)[len(loads) // 2]:.2f}, max {max(loads):.2f}")
+    if not args.json:
+        print(f"Load average before {load0[0]:.2f}, after {os.getloadavg()[0]:.2f}")
+        print(f"Command: python -m bench.report{' --quick' if args.quick else ''}\n")
+    else:
+        print(f"Table from {args.json} (pytest-benchmark JSON)\n")
     print(table(data))
+    print()
+    print(goals_table(data))
 
 
 if __name__ == "__main__":

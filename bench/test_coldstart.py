@@ -1,9 +1,20 @@
 """Cold start and compile time, each in fresh processes.
 
-- warm cache: time from process start (before the interpreter is spawned) to
-  the end of the first step of the demo scene (goal <= 0.5 s);
+- warm cache: time from process start (taken in the parent just before the
+  interpreter is spawned) to the end of the first step of the demo scene
+  (goal <= 0.5 s);
 - empty cache: the same, and the difference is the compile time of the
-  demo's kernels, reported apart from every other benchmark.
+  demo's kernels, reported apart from every other benchmark;
+- the floor: a fresh interpreter that imports Numba and calls one trivial
+  cached ``@njit`` function.  Numba's first call in a process loads its
+  typing and lowering registries (which import ``scipy.linalg`` for BLAS
+  when SciPy is installed), so no Numba package starts faster than this on
+  the same machine; ``over_floor_s`` is what fastparticles adds to it.
+
+The children get the environment of an ordinary install: Python's bytecode
+cache on (``PYTHONDONTWRITEBYTECODE`` removed, so the empty-cache run writes
+the ``.pyc`` files that an installed package has), Numba's cache in a fresh
+directory.
 """
 
 import os
@@ -27,21 +38,57 @@ t3 = time.time()
 print(t1 - t0, t2 - t0, t3 - t0)
 """
 
+FLOOR = r"""
+import sys, time
+t0 = float(sys.argv[1])
+import numba, numpy as np
+t1 = time.time()
+@numba.njit(cache=True)
+def first(a):
+    return a[0] + 1.0
+first(np.zeros(1))
+t2 = time.time()
+print(t1 - t0, t2 - t0)
+"""
 
-def _start(cache_dir):
+
+def _env(cache_dir):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def _start(script, cache_dir):
+    env = _env(cache_dir)
     t0 = time.time()
-    out = subprocess.run([sys.executable, "-c", CHILD, repr(t0)], env=env, check=True,
+    out = subprocess.run([sys.executable, "-c", script, repr(t0)], env=env, check=True,
                          capture_output=True, text=True).stdout
     return [float(v) for v in out.split()]
 
 
+def _floor(tmp_path, rounds):
+    # The trivial kernel's cache is keyed on its file: run it from a file.
+    path = tmp_path / "floor.py"
+    path.write_text(FLOOR)
+    env = _env(tmp_path / "floor_cache")
+    runs = []
+    for i in range(rounds + 1):
+        t0 = time.time()
+        out = subprocess.run([sys.executable, str(path), repr(t0)], env=env, check=True,
+                             capture_output=True, text=True).stdout
+        if i:  # the first run fills the cache
+            runs.append([float(v) for v in out.split()])
+    return runs
+
+
 @pytest.mark.quick
 def test_cold_start(benchmark, tmp_path):
-    empty = _start(tmp_path)              # empty cache: compiles, fills the cache
+    empty = _start(CHILD, tmp_path)          # empty cache: compiles, fills the cache
     runs = []
-    benchmark.pedantic(lambda: runs.append(_start(tmp_path)), rounds=5, iterations=1)
+    benchmark.pedantic(lambda: runs.append(_start(CHILD, tmp_path)), rounds=5, iterations=1)
+    floor = _floor(tmp_path, 5)
     first_step = [r[2] for r in runs]
+    floor_call = [r[1] for r in floor]
     benchmark.extra_info.update(
         warm_import_s=statistics.median(r[0] for r in runs),
         warm_scene_built_s=statistics.median(r[1] for r in runs),
@@ -49,14 +96,8 @@ def test_cold_start(benchmark, tmp_path):
         warm_first_step_best_s=min(first_step),
         empty_cache_first_step_s=empty[2],
         compile_s=empty[2] - statistics.median(first_step),
+        floor_import_numba_s=statistics.median(r[0] for r in floor),
+        floor_first_cached_call_s=statistics.median(floor_call),
+        floor_first_cached_call_best_s=min(floor_call),
+        over_floor_s=min(first_step) - min(floor_call),
         goal_first_step_s=0.5, load_1min=os.getloadavg()[0])
-
-
-@pytest.mark.quick
-def test_python_numba_floor(benchmark):
-    """What the interpreter and ``import numba`` alone cost here: the floor
-    under any cold start."""
-    def go():
-        subprocess.run([sys.executable, "-c", "import numba"], check=True)
-    benchmark.pedantic(go, rounds=5, iterations=1)
-    benchmark.extra_info.update(import_numba_s=benchmark.stats.stats.median)

@@ -25,14 +25,15 @@ PLANES = {
 }
 
 
-def make_scene(dtype, n, drag, planes, pins, gravity=True):
+def make_scene(dtype, n, drag, planes, pins, gravity=True, mass=None):
     rng = np.random.default_rng(7)
     s = fp.Scene(dtype=dtype)
     x = rng.random((n, 3)) * [1.4, 1.0, 0.6] - [0.2, 0, 0]
     if pins:  # some pinned particles sit below the ground: planes leave them there
         x[0:n:74, 2] = -0.05
     v = rng.normal(size=(n, 3)) * [1.0, 1.0, 2.0]
-    s.add_particles(x, v=v, mass=rng.uniform(0.5, 2.0, n))
+    m = rng.uniform(0.5, 2.0, n)
+    s.add_particles(x, v=v, mass=m if mass is None else mass)
     if gravity:
         s.add(fp.Gravity((0.3, 0.0, -9.81)))
     if drag:
@@ -86,6 +87,49 @@ def test_fused_equals_generic(kernels, method, dtype, drag, planes, pins):
     if pins:
         x0 = make_scene(dtype, n, drag, planes, pins).x
         assert np.array_equal(a.x[a.pinned], x0[a.pinned])
+
+
+@pytest.mark.parametrize("method", FUSED)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("drag", [False, True])
+@pytest.mark.parametrize("planes", [1, 3])
+def test_fused_uniform_mass_equals_generic(kernels, method, dtype, drag, planes):
+    # One mass for all: the blocks take the scalar-mass lane loop, except the
+    # one holding the pinned particles (the per-particle loop); both must
+    # equal the generic path.
+    n, dt, steps = 1300, 5e-3, 120
+    scenes = []
+    for _ in range(2):
+        s = make_scene(dtype, n, drag, planes, False, mass=1.5)
+        s.pin([1100, 1250])
+        scenes.append(s)
+    a, b = scenes
+    assert np.all(a.plan(method).mass == dtype(1.5))
+    a.step(dt, n=steps, method=method)
+    generic(b, method, dt, steps)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+    assert np.any(np.abs(a.x[:, 2]) < 1e-6)
+
+
+@pytest.mark.parametrize("method", FUSED)
+@pytest.mark.parametrize("uniform", [False, True])
+def test_fused_contact_test_counts_nan_as_contact(kernels, method, uniform):
+    # collide_one treats d = NaN as contact (not d > 0); the per-block test
+    # that decides whether to run the collision pass must agree, or a block
+    # with a NaN position would skip the pass that the generic path runs.
+    scenes = []
+    for _ in range(2):
+        s = make_scene(np.float64, 600, True, 1, False, mass=1.0 if uniform else None)
+        s.x[:, 2] += 1.0                       # all well above the ground
+        st = s._state
+        st.xs[0, 5] = np.nan                   # x NaN, z above the plane
+        st.vs[2, 5] = -3.0                     # moving towards it
+        scenes.append(s)
+    a, b = scenes
+    a.step(1e-3, n=3, method=method)
+    generic(b, method, 1e-3, 3)
+    np.testing.assert_array_equal(a.x, b.x)   # NaN == NaN here
+    np.testing.assert_array_equal(a.v, b.v)
 
 
 @pytest.mark.parametrize("method", FUSED)

@@ -37,7 +37,8 @@ class _Springs:
         self.sign = np.ascontiguousarray(signs[order])
         self.ptr = np.zeros(model.n + 1, np.int64)
         np.cumsum(np.bincount(ends, minlength=model.n), out=self.ptr[1:])
-        self.fs = np.zeros((3, self.count), dtype)
+        self._dtype = dtype
+        self._fs = None
         # For the one-pass kernel (forces.derivative_springs): per incidence
         # the other end, the rest length and an index into small (ks, kd)
         # tables, so a step streams 13 bytes per incidence (float64) and
@@ -48,6 +49,15 @@ class _Springs:
         self.rest_inc = np.ascontiguousarray(self.rest[self.spring])
         self.ks_t, self.kd_t, cls = self._tables(sets, dtype)
         self.cls = np.ascontiguousarray(cls[self.spring])
+
+    @property
+    def fs(self):
+        """Per-spring force on end a, (3, M) [N]: scratch of the staged
+        derivative only (the one-pass kernel writes none), so allocated on
+        first use: 24 bytes per spring (float64) that most scenes never need."""
+        if self._fs is None:
+            self._fs = np.zeros((3, self.count), self._dtype)
+        return self._fs
 
     def _tables(self, sets, dtype):
         # One (ks, kd) class per spring set with uniform parameters; otherwise

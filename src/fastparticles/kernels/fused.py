@@ -9,7 +9,9 @@ is the inner loop, written without data-dependent control flow, so LLVM
 vectorises it across particles (structure-of-arrays rows, parameters as
 scalars, ``a = f * inv_mass``).  Planes are handled per block and step: a
 cheap vectorised contact test, and the collision pass only when some
-particle of the block touches the plane.
+particle of the block touches the plane.  A block whose particles share
+one mass (and none is pinned) runs a lane loop with ``m g`` and ``1/m`` as
+scalars: nothing of mass is loaded per step.
 
 The arithmetic is the generic path's, operation for operation (gravity
 ``0 + m g``, drag ``- k v``, ``* inv_mass``, the same ``collide_one``), so the
@@ -24,65 +26,143 @@ BLOCK = 512
 
 
 @jit
-def _integrate(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, dt, symplectic, drag,
-               test, px, py, pz, nx, ny, nz):
-    """One explicit step for one block (vectorised lane loop).  When
-    ``test``, returns how many free particles end on or below the plane
-    (P, N), as ``_touching`` would, while x is still in registers."""
-    hits = 0
-    # range(0, n) over block views: with range(lo, hi) LLVM cannot prove the
-    # index non-negative, keeps Numba's wrap-around test and does not vectorise.
-    for i in range(X.shape[0]):
-        w = inv_mass[i]
-        m = mass[i]
-        vx = VX[i]
-        vy = VY[i]
-        vz = VZ[i]
-        # The generic path clears f to 0 and adds m g: 0 + m g == m g.
-        fx = m * gx
-        fy = m * gy
-        fz = m * gz
-        if drag:
-            fx = fx - k * vx
-            fy = fy - k * vy
-            fz = fz - k * vz
-        ax = fx * w
-        ay = fy * w
-        az = fz * w
-        if symplectic:
-            vx = vx + dt * ax
-            vy = vy + dt * ay
-            vz = vz + dt * az
-            x = X[i] + dt * vx
-            y = Y[i] + dt * vy
-            z = Z[i] + dt * vz
-        else:
-            x = X[i] + dt * vx
-            y = Y[i] + dt * vy
-            z = Z[i] + dt * vz
-            vx = vx + dt * ax
-            vy = vy + dt * ay
-            vz = vz + dt * az
-        X[i] = x
-        Y[i] = y
-        Z[i] = z
-        VX[i] = vx
-        VY[i] = vy
-        VZ[i] = vz
-        if test:
-            d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
-            hits += (d <= 0) & (w != 0)
-    return hits
+def _uniform(a):
+    """Whether every value of the block equals the first (no early exit:
+    the loop vectorises)."""
+    a0 = a[0]
+    same = True
+    for i in range(a.shape[0]):
+        same &= a[i] == a0
+    return same
+
+
+@jit
+def _run_uniform(X, Y, Z, VX, VY, VZ, W, m, w, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
+                 n_steps, symplectic, drag, drift, px, py, pz, nx, ny, nz):
+    """``n_steps`` steps of one block whose particles share one mass ``m``
+    and inverse mass ``w != 0`` (the common case: a scalar mass).
+
+    ``m g`` is then one scalar for the block, the same value that the generic
+    path computes per particle; nothing of mass is loaded in the lane loop.
+    The loop over steps is here, not in the caller, so the lane loop is not
+    behind a call (with its argument passing and reference counting) per step.
+    """
+    n = X.shape[0]
+    test = pp.shape[0] > 0
+    # The generic path clears f to 0 and adds m g: 0 + m g == m g.
+    fgx = m * gx
+    fgy = m * gy
+    fgz = m * gz
+    for _ in range(n_steps):
+        miss = 0
+        # range(0, n) over block views: with range(lo, hi) LLVM cannot prove
+        # the index non-negative, keeps Numba's wrap-around test and does not
+        # vectorise.
+        for i in range(n):
+            vx = VX[i]
+            vy = VY[i]
+            vz = VZ[i]
+            fx = fgx
+            fy = fgy
+            fz = fgz
+            if drag:
+                fx = fx - k * vx
+                fy = fy - k * vy
+                fz = fz - k * vz
+            ax = fx * w
+            ay = fy * w
+            az = fz * w
+            if symplectic:
+                vx = vx + dt * ax
+                vy = vy + dt * ay
+                vz = vz + dt * az
+                x = X[i] + dt * vx
+                y = Y[i] + dt * vy
+                z = Z[i] + dt * vz
+            else:
+                x = X[i] + dt * vx
+                y = Y[i] + dt * vy
+                z = Z[i] + dt * vz
+                vx = vx + dt * ax
+                vy = vy + dt * ay
+                vz = vz + dt * az
+            X[i] = x
+            Y[i] = y
+            Z[i] = z
+            VX[i] = vx
+            VY[i] = vy
+            VZ[i] = vz
+            if test:
+                # Contact unless d > 0, exactly as collide_one decides (a NaN
+                # d counts as contact there, so it does here).
+                d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+                miss += d > 0
+        hits = n - miss if test else 0
+        if hits or pp.shape[0] > 1:  # no call at all for a block in free flight
+            _planes_block(X, Y, Z, VX, VY, VZ, W, pp, pn, kr, mu, v_rest, drift, hits)
+
+
+@jit
+def _run_general(X, Y, Z, VX, VY, VZ, M, W, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
+                 n_steps, symplectic, drag, drift, px, py, pz, nx, ny, nz):
+    """``n_steps`` steps of one block, per-particle masses (and pins)."""
+    n = X.shape[0]
+    test = pp.shape[0] > 0
+    for _ in range(n_steps):
+        miss = 0
+        for i in range(n):
+            w = W[i]
+            m = M[i]
+            vx = VX[i]
+            vy = VY[i]
+            vz = VZ[i]
+            fx = m * gx
+            fy = m * gy
+            fz = m * gz
+            if drag:
+                fx = fx - k * vx
+                fy = fy - k * vy
+                fz = fz - k * vz
+            ax = fx * w
+            ay = fy * w
+            az = fz * w
+            if symplectic:
+                vx = vx + dt * ax
+                vy = vy + dt * ay
+                vz = vz + dt * az
+                x = X[i] + dt * vx
+                y = Y[i] + dt * vy
+                z = Z[i] + dt * vz
+            else:
+                x = X[i] + dt * vx
+                y = Y[i] + dt * vy
+                z = Z[i] + dt * vz
+                vx = vx + dt * ax
+                vy = vy + dt * ay
+                vz = vz + dt * az
+            X[i] = x
+            Y[i] = y
+            Z[i] = z
+            VX[i] = vx
+            VY[i] = vy
+            VZ[i] = vz
+            if test:
+                d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+                miss += (d > 0) | (w == 0)  # pinned particles never collide
+        hits = n - miss if test else 0
+        if hits or pp.shape[0] > 1:  # no call at all for a block in free flight
+            _planes_block(X, Y, Z, VX, VY, VZ, W, pp, pn, kr, mu, v_rest, drift, hits)
 
 
 @jit
 def _touching(X, Y, Z, inv_mass, px, py, pz, nx, ny, nz):
-    """How many free particles of the block are on or below the plane."""
-    hits = 0
+    """How many free particles of the block are in contact with the plane:
+    not ``d > 0``, as ``collide_one`` decides (NaN included)."""
+    miss = 0
     for i in range(X.shape[0]):
         d = nx * (X[i] - px) + ny * (Y[i] - py) + nz * (Z[i] - pz)
-        hits += (d <= 0) & (inv_mass[i] != 0)
-    return hits
+        miss += (d > 0) | (inv_mass[i] == 0)
+    return X.shape[0] - miss
 
 
 @jit
@@ -156,10 +236,13 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
         vz = VZ[lo:hi]
         m = mass[lo:hi]
         w = inv_mass[lo:hi]
-        for _ in range(n_steps):
-            hits = _integrate(x, y, z, vx, vy, vz, m, w, gx, gy, gz, k, dt, symplectic, drag,
-                              n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)
-            _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits)
+        if _uniform(m) and _uniform(w) and w[0] != 0:
+            _run_uniform(x, y, z, vx, vy, vz, w, m[0], w[0], gx, gy, gz, k, pp, pn, kr, mu,
+                         v_rest, dt, n_steps, symplectic, drag, drift,
+                         p0x, p0y, p0z, n0x, n0y, n0z)
+        else:
+            _run_general(x, y, z, vx, vy, vz, m, w, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
+                         n_steps, symplectic, drag, drift, p0x, p0y, p0z, n0x, n0y, n0z)
 
 
 @jit
@@ -186,8 +269,8 @@ def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
             test, px, py, pz, nx, ny, nz):
     """One explicit step of one block from a given acceleration, as the
     generic path's two ``axpy`` calls; returns the first plane's contact
-    count when ``test`` (see ``_integrate``)."""
-    hits = 0
+    count when ``test`` (see ``_run_uniform``)."""
+    miss = 0
     for i in range(X.shape[0]):
         vx = VX[i]
         vy = VY[i]
@@ -214,8 +297,8 @@ def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
         VZ[i] = vz
         if test:
             d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
-            hits += (d <= 0) & (inv_mass[i] != 0)
-    return hits
+            miss += (d > 0) | (inv_mass[i] == 0)
+    return X.shape[0] - miss if test else 0
 
 
 @twin
