@@ -16,9 +16,6 @@ import pytest
 
 from . import triad
 
-_BW = {}
-
-
 def pytest_configure(config):
     config.addinivalue_line("markers", "quick: the CI smoke tier of the benchmarks")
     config.addinivalue_line("markers", "full: sizes only the full suite runs")
@@ -26,11 +23,10 @@ def pytest_configure(config):
 
 def bandwidth(nbytes):
     """Triad bandwidth [B/s] for a working set of about ``nbytes`` (at least
-    the 4 MiB L2), measured once per size in this run."""
+    4 MiB), measured right now: the machine is shared, so the bound is taken
+    next to the benchmark it bounds, not once per run."""
     key = max(int(nbytes), 4 << 20)
-    if key not in _BW:
-        _BW[key] = triad.bandwidth(n=key // 24, repeats=5 if key > 1 << 30 else 20)
-    return _BW[key]
+    return triad.bandwidth(n=key // 24, repeats=5 if key > 1 << 30 else 20)
 
 
 def machine():
@@ -50,6 +46,10 @@ def run_bench(benchmark, fn, *, particles, steps, rounds, info, traffic=None):
     Numba's cache, pages touched) is reported apart as ``first_call_s``.
     ``traffic``: bytes moved per particle-step, STREAM's
     counting, when known; then the triad of the same size gives the bound."""
+    # A bound only where the working set is beyond the last-level cache (32
+    # MiB here): below it a step is bound by launch overhead and caches.
+    bounded = traffic is not None and traffic * particles >= 64 << 20
+    bw_before = bandwidth(traffic * particles) if bounded else None
     t = time.perf_counter()
     fn()  # warm: loads or compiles the kernels, touches the pages
     first = time.perf_counter() - t
@@ -60,10 +60,10 @@ def run_bench(benchmark, fn, *, particles, steps, rounds, info, traffic=None):
     benchmark.extra_info.update(particles=particles, steps_per_call=steps,
                                 particle_steps_per_s=rate, load_1min=os.getloadavg()[0],
                                 first_call_s=first)
-    if traffic is not None and traffic * particles >= 64 << 20:
-        # Only where the working set is far beyond the 4 MiB L2: below that
-        # the step is bound by launch overhead and caches, not by memory.
-        bw = bandwidth(traffic * particles)
+    if bounded:
+        # Best of a triad just before and just after: the bound is the
+        # machine's bandwidth, not what another process left of it.
+        bw = max(bw_before, bandwidth(traffic * particles))
         benchmark.extra_info.update(bytes_per_particle_step=traffic, triad_bytes_per_s=bw,
                                     bound_particle_steps_per_s=bw / traffic,
                                     fraction_of_bound=rate * traffic / bw)

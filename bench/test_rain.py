@@ -44,7 +44,9 @@ def test_per_step(benchmark, n, dtype, scene):
         for _ in range(steps):
             s.step(scenes.RAIN_DT, n=1, method="euler")
 
-    run_bench(benchmark, go, particles=n, steps=steps, rounds=_rounds(n),
+    # More rounds than elsewhere: a step is short, and a round in which the
+    # other core is taken shows as a stall; the minimum is what is reported.
+    run_bench(benchmark, go, particles=n, steps=steps, rounds=2 * _rounds(n),
               traffic=14 * np.dtype(dtype).itemsize,
               info=dict(scene=scene, path="per-step", method="euler",
                         dtype=np.dtype(dtype).name))

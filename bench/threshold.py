@@ -6,7 +6,8 @@ For each size N, the best of many calls of the serial and the parallel copy
 of the per-step kernels (one rain step of the fused kernel, one explicit
 update, the one-pass springs derivative, a simple per-particle pass) is
 timed, and the smallest N from which parallel wins for every kernel is
-printed.  ``_jit.PARALLEL_MIN`` is set from this (see RESULTS.md).
+printed.  ``_jit.PARALLEL_MIN`` is set from this.  Run it on a quiet
+machine: a busy second core makes the parallel copy look slow.
 """
 
 import os
@@ -57,8 +58,7 @@ def kernels(n):
 
 
 def main():
-    print(f"threads {numba.get_num_threads()}, layer {numba.threading_layer() if False else ''}"
-          f" load {os.getloadavg()[0]:.2f}")
+    print(f"threads {numba.get_num_threads()}, load {os.getloadavg()[0]:.2f}")
     wins = {}
     print(f"{'N':>8} {'kernel':>20} {'serial us':>10} {'parallel us':>12}")
     for n in SIZES:
