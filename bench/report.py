@@ -4,6 +4,9 @@
     python -m bench.report --quick    # the CI tier
     python -m bench.report --json FILE  # table from an earlier
                                         # ``pytest bench/ --benchmark-json FILE``
+    python -m bench.report --json FILE --save bench/results/NAME.json
+                                        # and keep a small copy of it (names,
+                                        # extra_info, min/median, machine)
 
 Ratios are against the NumPy baseline of the same scene, dtype and N in the
 same run.  The machine line comes from ``lscpu``; the load average is printed
@@ -53,6 +56,51 @@ def table(data):
         info = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
                          for k, v in b["extra_info"].items())
         out.append(f"\n- {b['name']}: {info}")
+    return "\n".join(out)
+
+
+def summary(data):
+    """The README's compact tables: M particle-steps/s and x NumPy (same
+    scene, dtype and N, same run)."""
+    rows = [b["extra_info"] for b in data["benchmarks"] if "particle_steps_per_s" in b["extra_info"]]
+
+    def rate(**kw):
+        r = _find(rows, **kw)
+        return r[0]["particle_steps_per_s"] if r else None
+
+    def cell(v, base):
+        if v is None:
+            return "-"
+        return f"{v / 1e6:,.0f} ({v / base:.0f}x)" if base else f"{v / 1e6:,.0f}"
+
+    out = ["| scene | dtype | N | NumPy | per step (of bound) | time-fused, euler | "
+           "time-fused, symplectic |", "|---|---|---:|---:|---:|---:|---:|"]
+    for scene in ("rain", "gravity_only"):
+        for dtype in ("float64", "float32"):
+            for n in (10**4, 10**5, 10**6, 10**7):
+                base = rate(scene=scene, dtype=dtype, particles=n, path="numpy")
+                if base is None:
+                    continue
+                ps = _find(rows, scene=scene, dtype=dtype, particles=n, path="per-step")
+                ps_cell = cell(ps[0]["particle_steps_per_s"], base) if ps else "-"
+                if ps and "fraction_of_bound" in ps[0]:
+                    ps_cell += f" {100 * ps[0]['fraction_of_bound']:.0f}%"
+                fe = rate(scene=scene, dtype=dtype, particles=n, path="time-fused", method="euler")
+                fs = rate(scene=scene, dtype=dtype, particles=n, path="time-fused",
+                          method="symplectic_euler")
+                out.append(f"| {scene} | {dtype} | {n:.0e} | {base / 1e6:,.0f} | {ps_cell} | "
+                           f"{cell(fe, base)} | {cell(fs, base) if fs else '-'} |")
+    methods = sorted({r["method"] for r in rows if r["scene"] == "cloth" and r["path"] != "numpy"})
+    out += ["", "| cloth | N | NumPy (bincount) | " + " | ".join(methods) + " |",
+            "|---|---:|---:|" + "---:|" * len(methods)]
+    for dtype in ("float64", "float32"):
+        for n in sorted({r["particles"] for r in rows if r["scene"] == "cloth"}):
+            base = rate(scene="cloth", dtype=dtype, particles=n, path="numpy")
+            if base is None:
+                continue
+            cells = [cell(rate(scene="cloth", dtype=dtype, particles=n, path="per-step",
+                               method=m), base) for m in methods]
+            out.append(f"| {dtype} | {n:.0e} | {base / 1e6:,.1f} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
@@ -113,15 +161,34 @@ def goals_table(data):
     return "\n".join(lines)
 
 
+def small(data):
+    """The part of a pytest-benchmark JSON that the tables are made from."""
+    keep = ("min", "median", "max", "rounds")
+    mi = data.get("machine_info", {})
+    return {
+        "datetime": data.get("datetime"),
+        "commit": data.get("commit_info", {}).get("id"),
+        "machine_info": {k: mi.get(k) for k in ("node", "processor", "python_version", "release")}
+        | {"cpu": mi.get("cpu", {}).get("brand_raw")},
+        "benchmarks": [{"name": b["name"], "extra_info": b["extra_info"],
+                        "stats": {k: b["stats"][k] for k in keep}} for b in data["benchmarks"]],
+    }
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m bench.report")
     p.add_argument("--quick", action="store_true", help="the CI tier only")
     p.add_argument("--json", help="read this pytest-benchmark JSON instead of running")
+    p.add_argument("--save", help="write the small form of the JSON here")
+    p.add_argument("--summary", action="store_true", help="the README's compact tables")
     args, extra = p.parse_known_args(argv)
     load0 = os.getloadavg()
     path = args.json or run_suite(args.quick, extra)
     with open(path) as fh:
         data = json.load(fh)
+    if args.save:
+        with open(args.save, "w") as fh:
+            json.dump(small(data), fh, indent=1)
     m = machine()
     loads = [b["extra_info"]["load_1min"] for b in data["benchmarks"]
              if "load_1min" in b["extra_info"]]
@@ -134,7 +201,7 @@ def main(argv=None):
         print(f"Command: python -m bench.report{' --quick' if args.quick else ''}\n")
     else:
         print(f"Table from {args.json} (pytest-benchmark JSON)\n")
-    print(table(data))
+    print(summary(data) if args.summary else table(data))
     print()
     print(goals_table(data))
 
