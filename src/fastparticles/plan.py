@@ -117,7 +117,15 @@ class Plan:
         if self.springs is not None:
             self._spring_forces = kf.spring_forces.pick(self.springs.count)
             self._spring_gather = kf.spring_gather.pick(n)
-            self._springs_one_pass = kf.derivative_springs.pick(n)
+        if not self.fields:
+            # One pass for the whole derivative; without springs its CSR is
+            # empty (one launch instead of clear, gravity, drag and accel).
+            self._one_pass = kf.derivative_springs.pick(n)
+            sp = self.springs
+            self._csr = ((sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t)
+                         if sp is not None else
+                         (np.zeros(n + 1, np.int64), np.zeros(0, np.int32), np.zeros(0, dt),
+                          np.zeros(0, np.uint8), np.zeros(0, dt), np.zeros(0, dt)))
 
     # -- what runs ---------------------------------------------------------
     @property
@@ -191,17 +199,15 @@ class Plan:
         """The notes' derivative evaluation at state (xs, vs, t): clear ``f``,
         let every force present add into it, gather ``a = f / m``.
 
-        With springs and no force fields this is one pass over the particles
+        Without force fields this is one pass over the particles
         (``forces.derivative_springs``), with the same bits as the stages.
         """
-        if self.springs is not None and not self.fields:
-            s = self.springs
+        if not self.fields:
             zero = self.dtype.type(0)
             gx, gy, gz = self.gravity if self.gravity is not None else (zero, zero, zero)
             k = self.drag if self.drag is not None else zero
-            self._springs_one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, k,
-                                   self.drag is not None, s.ptr, s.other, s.rest_inc, s.cls,
-                                   s.ks_t, s.kd_t, f, a)
+            self._one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, k,
+                           self.drag is not None, *self._csr, f, a)
             return
         self.derivative_stages(xs, vs, t, f, a)
 
