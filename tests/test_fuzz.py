@@ -119,7 +119,13 @@ def test_plane_gravity_drag(dtype, point, normal, kr, mu):
     attempt(s, lambda: s.add(fp.Plane(point=point, normal=normal, restitution=kr, friction=mu)))
     attempt(s, lambda: s.add(fp.Gravity(normal)))
     attempt(s, lambda: s.add(fp.Drag(kr)))
-    s.step(1e-3)
+    x0, v0 = s.x.copy(), s.v.copy()
+    try:
+        s.step(1e-3)
+    except fp.InstabilityError:
+        # A valid but huge drag (k dt / m >> 2) blows forward Euler up: the
+        # guard must then leave the scene as it was.
+        assert np.array_equal(s.x, x0) and np.array_equal(s.v, v0)
 
 
 @SETTINGS

@@ -6,7 +6,7 @@ Baraff's *Physically Based Modeling* notes, plus point-plane collisions.
 
 from . import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR before numba loads)
 from . import builders
-from .errors import InstabilityError
+from .errors import InstabilityError, StabilityWarning
 from .forces import Drag, ForceField, Gravity, Springs
 from .integrators import names as methods
 from .planes import Plane
@@ -17,5 +17,5 @@ from .tracers import Tracers
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
-           "Trajectory", "Energy", "Tracers", "InstabilityError", "methods", "builders",
+           "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods", "builders",
            "__version__"]

@@ -20,16 +20,25 @@ says particles are independent; the fused kernel does the same arithmetic
 as the generic step.
 """
 
+import math
+
 import numpy as np
 
+from . import stability
 from .errors import InstabilityError
 from .kernels import fused as kfused
+from .kernels import guard as kguard
 from .kernels import implicit as kimp
 from .kernels import linalg
 from .kernels import rk as krk
 
-__all__ = ["Integrator", "ExplicitRK", "ParticleSystem", "register", "get", "names",
-           "as_system"]
+__all__ = ["Integrator", "ExplicitRK", "ParticleSystem", "Guard", "register", "get", "names",
+           "as_system", "CHECK_EVERY", "GROWTH"]
+
+#: Default steps between blow-up checks (``check_every=`` of step and run).
+CHECK_EVERY = 100
+#: Growth factor over the call's reference scale that counts as a blow-up.
+GROWTH = 1e6
 
 _REGISTRY = {}
 
@@ -126,33 +135,55 @@ class Integrator:
             raise ValueError(f"method: {self.name!r} needs particles with mass (x and v); "
                              f"for tracers use one of {ok}")
 
-    def advance(self, plan, state, dt, n):
-        """Take ``n`` steps of ``dt``; ``state.t`` ends at ``t0 + n dt``."""
+    def advance(self, plan, state, dt, n, check_every=CHECK_EVERY, guard=None):
+        """Take ``n`` steps of ``dt``; ``state.t`` ends at ``t0 + n dt``.
+
+        The steps run in chunks of ``check_every`` (0: no checks), each
+        followed by a blow-up check (:class:`Guard`); ``guard``: a guard that
+        spans a longer call (``Scene.run``), else this call has its own."""
         t0 = state.t
         if n == 0:
             return
-        if self.fused_with(plan):
-            plan.before_step(state.xs, state.vs)
-            self._fused(plan, state, dt, n)
-        elif self.fused_flag is not None and not hasattr(plan, "rhs"):
-            # A scene's coupled particles (a system such as tracers steps generically).
-            for i in range(n):
-                plan.before_step(state.xs, state.vs)
-                self._step_fused(plan, state, t0 + i * dt, dt)
-        else:
+        fused = self.fused_with(plan)
+        coupled = not fused and self.fused_flag is not None and not hasattr(plan, "rhs")
+        system = None
+        if not (fused or coupled):
             system = as_system(plan, state)
             self.check_system(system)
+        own = guard is None and check_every
+        if own:
+            guard = Guard(plan, state, self.name, dt, n * dt, check_every)
+        if system is not None:
             self._begin(system, state)
-            for i in range(n):
-                system.before_step(state)
-                self.step(system, state, t0 + i * dt, dt)
-                system.after_step(state, dt, self.contact_drift * dt)
-        state.t = t0 + n * dt
+        done = 0
+        while done < n:
+            c = n - done if guard is None else guard.chunk(n - done)
+            if fused:
+                plan.before_step(state.xs, state.vs)
+                self._fused(plan, state, dt, c)
+            elif coupled:
+                # A scene's coupled particles (a system such as tracers steps generically).
+                for i in range(done, done + c):
+                    plan.before_step(state.xs, state.vs)
+                    self._step_fused(plan, state, t0 + i * dt, dt)
+            else:
+                for i in range(done, done + c):
+                    system.before_step(state)
+                    self.step(system, state, t0 + i * dt, dt)
+                    system.after_step(state, dt, self.contact_drift * dt)
+            done += c
+            state.t = t0 + done * dt
+            if guard is not None:
+                guard.after(c)
+        if own:
+            guard.finish()
 
     def _begin(self, system, state):
         """Called once before a run of steps (methods with caches reset them)."""
 
     def _fused(self, plan, state, dt, n):
+        # A chunk of n steps; chunking a run gives the same bits as one call
+        # (every value goes through memory in the dtype either way).
         kernel = kfused.explicit_free.pick(plan.n)
         xs, vs = state.xs, state.vs
         kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
@@ -193,6 +224,119 @@ def get(method):
     except KeyError:
         raise ValueError(f"method: unknown method {method!r}; valid methods are "
                          f"{', '.join(names())}") from None
+
+
+# -- blow-up detection ---------------------------------------------------------------
+class Guard:
+    """Blow-up detection over one call (``step``, ``run``, ``advance_to``).
+
+    At the start it takes the call's reference scale and a snapshot of
+    ``x, v`` (one pass, ``kernels.guard.scan_copy``); every ``every`` steps
+    and at the end it scans the state (``kernels.guard.scan``).  A check
+    fails when some value is NaN or inf, or when
+
+        max|v| > GROWTH * V,   V = max|v0| + |g| T + (omega_max + 1/T) max|x0|,
+        max|x| > GROWTH * X,   X = max|x0| + V T
+
+    (``T``: the call's span [s]; ``omega_max``: the stiffest spring's
+    frequency, ``stability``; a zero scale disables its test): growth
+    relative to the call's start, not a fixed magnitude.  On failure the
+    state goes back to the snapshot, the last check that passed, and
+    :class:`InstabilityError` says where and why.  A passed check that is not
+    the last takes a new snapshot.
+
+    Cost: the snapshot is two (3, N) scratch arrays (``State.work``,
+    ``guard.x``/``guard.v``: 6 values per particle, as much as x and v);
+    per call one pass that reads x, v and writes the snapshot, one that
+    reads x, v at the end, and per intermediate check one read and one copy.
+    """
+
+    def __init__(self, plan, state, method, dt, span, every):
+        self.plan, self.state, self.method, self.dt = plan, state, method, dt
+        self.every = int(every)
+        xs = state.xs
+        n = xs.shape[1]
+        self.sx = state.work("guard.x", xs.shape)
+        self.sv = state.work("guard.v", xs.shape)
+        self.out = state.work("guard.out", (kguard.blocks(n), 3), np.float64)
+        self._scan = kguard.scan.pick(n)
+        self._scan_copy = kguard.scan_copy.pick(n)
+        xmax, vmax, bad = self._scan_copy(*state.xs, *state.vs, *self.sx, *self.sv, self.out)
+        self.steps = self.good = self.since = 0
+        self.t_good, self.h_good = state.t, state.h
+        if bad:
+            i = self._first_bad()
+            raise InstabilityError(
+                f"the state is non-finite at the start of the call (particle {i}, t = "
+                f"{state.t!r} s): set finite x and v before stepping", step=0, good_step=None,
+                t=state.t, particle=i)
+        g = getattr(plan, "gravity", None)
+        gmag = math.hypot(*(float(c) for c in g)) if g is not None else 0.0
+        omega = stability.analysis(plan).omega if hasattr(plan, "inv_mass") else 0.0
+        T = float(span)
+        V = vmax + gmag * T + (omega + 1.0 / T) * xmax
+        X = xmax + V * T
+        self.vscale, self.xscale = V, X
+        self.vlim = GROWTH * V if V > 0 else math.inf
+        self.xlim = GROWTH * X if X > 0 else math.inf
+
+    def chunk(self, remaining):
+        """Steps to take before the next check."""
+        return min(remaining, self.every - self.since)
+
+    def after(self, c):
+        """``c`` more steps were taken; check when ``every`` are due."""
+        self.steps += c
+        self.since += c
+        if self.since >= self.every:
+            self._check(snapshot=True)
+
+    def finish(self):
+        """The call ends: check what the last check has not seen."""
+        if self.since:
+            self._check(snapshot=False)
+
+    def _first_bad(self):
+        st = self.state
+        ok = np.isfinite(st.xs).all(axis=0) & np.isfinite(st.vs).all(axis=0)
+        return int(np.argmin(ok))
+
+    def _check(self, snapshot):
+        st = self.state
+        self.since = 0
+        xmax, vmax, bad = self._scan(*st.xs, *st.vs, self.out)
+        if not bad and xmax <= self.xlim and vmax <= self.vlim:
+            if snapshot:
+                np.copyto(self.sx, st.xs)
+                np.copyto(self.sv, st.vs)
+                self.good, self.t_good, self.h_good = self.steps, st.t, st.h
+            return
+        t_bad = st.t
+        if bad:
+            i = self._first_bad()
+            what = f"became non-finite (NaN or inf; {bad} particle(s), first particle {i})"
+        elif vmax > self.vlim:
+            i = int(np.argmax(np.abs(st.vs).max(axis=0)))
+            what = (f"grew without bound: max |v| = {vmax:.3g} m/s (particle {i}) is over "
+                    f"{GROWTH:g} times the call's scale {self.vscale:.3g} m/s")
+        else:
+            i = int(np.argmax(np.abs(st.xs).max(axis=0)))
+            what = (f"grew without bound: max |x| = {xmax:.3g} m (particle {i}) is over "
+                    f"{GROWTH:g} times the call's scale {self.xscale:.3g} m")
+        st.xs[...] = self.sx
+        st.vs[...] = self.sv
+        st.t, st.h = self.t_good, self.h_good
+        adaptive = get(self.method).adaptive
+        step_dt = None if adaptive else self.dt
+        sdt = stability.stable_dt(self.plan, self.method) if hasattr(
+            self.plan, "inv_mass") else None
+        msg = (f"{self.method}: the state {what} between step {self.good} and step "
+               f"{self.steps} of this call (t = {self.t_good:.6g} .. {t_bad:.6g} s). "
+               f"The scene is left at the last good state: step {self.good}, "
+               f"t = {self.t_good!r} s. "
+               + stability.explain(self.plan, self.method, step_dt))
+        raise InstabilityError(msg, step=self.steps, good_step=self.good, t=self.t_good,
+                               particle=i, stable_dt=sdt)
 
 
 def _flat(a):
@@ -387,22 +531,29 @@ class DormandPrince(ExplicitRK):
         """One fixed step of the fifth-order solution (no error control)."""
         super().step(system, state, t, dt)
 
-    def advance(self, plan, state, dt, n, rtol=1e-6, atol=1e-9):
+    def advance(self, plan, state, dt, n, rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY,
+                guard=None):
         """Adaptive steps from ``state.t`` to exactly ``state.t + n dt``."""
         if n == 0:
             return (0, 0, 0)
-        return self.advance_to(plan, state, state.t + n * dt, rtol, atol)
+        return self.advance_to(plan, state, state.t + n * dt, rtol, atol, check_every, guard)
 
-    def advance_to(self, plan, state, t_end, rtol=1e-6, atol=1e-9):
+    def advance_to(self, plan, state, t_end, rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY,
+                   guard=None):
         """Adaptive steps to land exactly on ``t_end`` [s].
 
         Returns (accepted steps, rejected steps, derivative evaluations).
         Raises :class:`InstabilityError`, leaving the state at the last
-        accepted step, when the step size underflows."""
+        accepted step, when the step size underflows, and at the last
+        passed check (:class:`Guard`, every ``check_every`` accepted steps)
+        when the state blows up."""
         system = as_system(plan, state)
         t = state.t
         if not t_end > t:
             return (0, 0, 0)
+        own = guard is None and check_every
+        if own:
+            guard = Guard(plan, state, self.name, None, t_end - t, check_every)
         A, b, _ = self.tableau(system.dtype)
         E = self._tab.setdefault((system.dtype, "E"), np.array(self.E, np.float64))
         c = self.c
@@ -433,7 +584,10 @@ class DormandPrince(ExplicitRK):
                     state.t = t
                     raise InstabilityError(
                         f"rk45: step size {h:.3g} s underflowed at t = {t!r} s (rtol={rtol}, "
-                        f"atol={atol}); the state is left at the last accepted step")
+                        f"atol={atol}); the state is left at the last accepted step "
+                        "(a non-finite or exploding derivative is the usual cause). "
+                        + stability.explain(plan, self.name, None),
+                        step=accepted, good_step=accepted, t=t)
                 hh = ty(h)
                 for i in range(1, 7):
                     combine(w.y0f, hh, w.kf, A[i], i, y1f if i == 6 else w.yf)
@@ -471,7 +625,11 @@ class DormandPrince(ExplicitRK):
                 w.k[0] = w.k[6]
             h = h_next
             state.h = h
+            if guard is not None:
+                guard.after(1)
         state.t = t_end
+        if own:
+            guard.finish()
         return (accepted, rejected, nfev)
 
     def _initial_step(self, system, w, t0, span, rtol, atol):
@@ -565,6 +723,11 @@ class ImplicitEuler(Integrator):
                                         float(tol), int(max_iter), dv, r, p, q, z, dinv, wsp)
         self.last_iterations = it
         self.last_residual = res
+        if not (np.isfinite(res) and np.isfinite(np.add.reduce(system.f, axis=None))):
+            # A non-finite force makes CG stop at once with dv = 0, which
+            # would hide it: pass the NaN on to the state, where the guard
+            # (Guard) finds it and restores the last good state.
+            dv.fill(np.nan)
         kimp.implicit_update.pick(n)(state.xs, state.vs, dv, h)
 
 

@@ -7,7 +7,10 @@ error leaves the scene as it was.
 
 import numpy as np
 
-from . import _checks, integrators
+import warnings
+
+from . import _checks, integrators, stability
+from .errors import StabilityWarning
 from .forces import Drag, ForceField, Gravity, Springs
 from .kernels import energy as ke
 from .kernels import forces as kf
@@ -238,25 +241,75 @@ class Scene:
             plan = self._plans[method] = Plan(self._model, method)
         return plan
 
-    def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9):
+    def stable_dt(self, method):
+        """The largest stable fixed step [s] of ``method`` for this scene (an
+        estimate; ``inf`` where there is no limit).
+
+        From the stiffest spring mode, ``omega_max^2 <= max_i sum_s ks_s (1/m_i
+        + 1/sqrt(m_i m_j))`` (``2 sqrt(ks/m)`` for a uniform chain), and the
+        damping rate of drag and spring damping, against the method's limits
+        on the imaginary and real axes: ``min(y_I / omega_max, y_R / c)``
+        with ``y_I = 2`` for symplectic Euler and Verlet, ``2 sqrt 2`` for
+        RK4, and ``y_R = 2`` for Euler (``k dt / m < 2``).  Forward Euler and
+        midpoint are unstable on any undamped spring (0 then);
+        ``implicit_euler`` has no limit (``inf``); for ``rk45`` it is the
+        limit of its own steps (it chooses them, so step/run do not warn for
+        it).  Force fields are not included.  See ``fastparticles.stability``.
+        """
+        integrators.get(method)
+        key = ("stable_dt", method)
+        got = self._plans.get(key)
+        if got is None:
+            got = self._plans[key] = stability.stable_dt(self.plan(), method)
+        return got
+
+    def _warn_dt(self, integ, dt, method):
+        if integ.adaptive:
+            return
+        limit = self.stable_dt(method)
+        if dt > limit:
+            warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({method!r}) = {limit:.4g} s, "
+                          "the run is likely to blow up. "
+                          + stability.explain(self.plan(), method, dt),
+                          StabilityWarning, stacklevel=3)
+
+    @staticmethod
+    def _check_every(value):
+        return _checks.count(value, "check_every", low=0)
+
+    def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
+             check_every=integrators.CHECK_EVERY):
         """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
 
         An adaptive method (``rk45``) instead steps from ``t`` to exactly
         ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
         ``atol`` (ignored by fixed-step methods).
+
+        Every ``check_every`` steps and at the end the state is checked for
+        blow-up (non-finite values, or growth by ``integrators.GROWTH`` over
+        the call's starting scale); on failure the scene goes back to the last
+        check that passed and :class:`~fastparticles.InstabilityError` is
+        raised.  ``check_every=0`` turns the checks off.  A
+        :class:`~fastparticles.StabilityWarning` is given when ``dt`` is above
+        :meth:`stable_dt`.
         """
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
         n = _checks.count(n, "n")
         integ = integrators.get(method)
+        check_every = self._check_every(check_every)
         if integ.adaptive:
             rtol, atol = _tolerances(rtol, atol)
-            integ.advance(self.plan(method), self._state, dt, n, rtol=rtol, atol=atol)
+        if n:
+            self._warn_dt(integ, dt, method)
+        if integ.adaptive:
+            integ.advance(self.plan(method), self._state, dt, n, rtol=rtol, atol=atol,
+                          check_every=check_every)
         else:
-            integ.advance(self.plan(method), self._state, dt, n)
+            integ.advance(self.plan(method), self._state, dt, n, check_every=check_every)
         return self
 
     def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
-            rtol=1e-6, atol=1e-9):
+            rtol=1e-6, atol=1e-9, check_every=integrators.CHECK_EVERY):
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
 
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
@@ -269,6 +322,9 @@ class Scene:
         without ``record_every`` it records the start and ``t_end``.  The
         controller's step size is kept in the scene's state between runs.
         ``Trajectory.steps`` counts accepted steps.
+
+        Blow-up checks and the dt warning as in :meth:`step`; the checks span
+        the whole run (growth is judged against the state at its start).
         """
         t_end = _checks.scalar(t_end, "t_end")
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
@@ -279,6 +335,7 @@ class Scene:
             record_every = _checks.count(record_every, "record_every", low=1)
         if not isinstance(record_v, (bool, np.bool_)):
             raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
+        check_every = self._check_every(check_every)
         st = self._state
         if t_end < st.t:
             raise ValueError(f"t_end: must be >= the scene's time t = {st.t!r}, got {t_end!r}")
@@ -292,6 +349,13 @@ class Scene:
         xs = np.empty((k, self.n, 3), self._dtype)
         vs = np.empty((k, self.n, 3), self._dtype) if record_v else None
         plan = self.plan(method)
+        guard = None
+        if t_end > st.t and (integ.adaptive or n_steps):
+            self._warn_dt(integ, dt, method)
+            if check_every:
+                span = (t_end - st.t) if integ.adaptive else n_steps * dt
+                guard = integrators.Guard(plan, st, method, None if integ.adaptive else dt,
+                                          span, check_every)
 
         def record(j):
             ts[j] = st.t
@@ -303,12 +367,15 @@ class Scene:
         if integ.adaptive:  # chunks are the target times; land on each
             n_steps = 0
             for j, target in enumerate(chunks, start=1):
-                n_steps += integ.advance_to(plan, st, target, rtol, atol)[0]
+                n_steps += integ.advance_to(plan, st, target, rtol, atol, check_every=0,
+                                            guard=guard)[0]
                 record(j)
-            return Trajectory(t=ts, x=xs, v=vs, steps=n_steps)
-        for j, c in enumerate(chunks, start=1):
-            integ.advance(plan, st, dt, c)
-            record(j)
+        else:
+            for j, c in enumerate(chunks, start=1):
+                integ.advance(plan, st, dt, c, check_every=0, guard=guard)
+                record(j)
+        if guard is not None:
+            guard.finish()
         return Trajectory(t=ts, x=xs, v=vs, steps=n_steps)
 
     def energy(self):

@@ -1,0 +1,199 @@
+"""Stable time-step estimates (NUMERICS.md, "Stable time steps").
+
+The stiffest spring mode has angular frequency ``omega_max``, bounded by
+Gershgorin on ``M^-1/2 K M^-1/2``:
+
+    omega_max^2 <= max_i sum_{springs s at i} ks_s (w_i + sqrt(w_i w_j)),
+
+with ``w = 1/m`` (0 for pinned particles); for a uniform chain this is
+``omega_max = 2 sqrt(ks/m)``.  Damping enters as a rate ``c`` [1/s]: drag
+``k * max w`` plus the same Gershgorin bound with ``kd`` for spring damping.
+
+Each method has a stability limit on the imaginary axis ``y_I`` (an undamped
+oscillator is stable for ``omega dt < y_I``) and on the negative real axis
+``y_R`` (pure damping is stable for ``c dt < y_R``).  The estimate is
+
+    stable_dt = min(y_I / omega_max, y_R / c),
+
+where a term without its rate (no springs, no damping) drops out, so a scene
+without springs or drag has no limit (``inf``).  Methods with ``y_I = 0``
+(forward Euler, explicit midpoint) are unstable on any undamped spring: their
+estimate comes from the damping of the stiffest mode (``c / omega^2`` for
+Euler, ``(4 c / omega^4)^(1/3)`` for midpoint, small-damping expansions of
+``|R(h lambda)| < 1``), and is 0 when the springs are undamped.
+``implicit_euler`` has no limit.  For ``rk45`` the value is the limit of its
+fifth-order step (Dormand-Prince: ``y_I ~ 1.0``, ``y_R ~ 3.31``); its
+controller chooses its own steps, so no warning is given for it.
+
+Force fields are not part of the estimate (their stiffness is unknown).
+The explicit Runge-Kutta limits are computed from each method's tableau,
+``R(z) = 1 + z b^T (I - z A)^-1 1``.
+"""
+
+import math
+
+import numpy as np
+
+__all__ = ["limits", "analysis", "stable_dt", "explain"]
+
+_LIMITS = {}
+
+
+def _rk_limits(A, b):
+    s = len(b)
+    Am = np.zeros((s, s))
+    for i, row in enumerate(A):
+        Am[i, :len(row)] = row
+    bv = np.array(b, float)
+    one = np.ones(s)
+
+    def R(z):
+        return 1 + z * bv @ np.linalg.solve(np.eye(s) - z * Am, one)
+
+    def first_exit(direction):
+        ok = lambda y: abs(R(direction * y)) <= 1 + 1e-12  # noqa: E731
+        grid = np.arange(1, 10001) * 1e-3
+        lo = 0.0
+        for y in grid:
+            if not ok(y):
+                hi = y
+                break
+            lo = y
+        else:
+            return lo
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        return round(float(lo), 9) if lo >= 1e-2 else 0.0
+
+    return first_exit(1j), first_exit(-1.0)
+
+
+def limits(method):
+    """``(y_I, y_R)``: the method's stability limits on the imaginary and
+    negative real axes (``inf`` for no limit)."""
+    got = _LIMITS.get(method)
+    if got is None:
+        from . import integrators
+
+        integ = integrators.get(method)
+        if method == "implicit_euler":
+            got = (math.inf, math.inf)
+        elif isinstance(integ, integrators.ExplicitRK):
+            got = _rk_limits(integ.A, integ.b)
+        else:  # symplectic Euler, Verlet: omega h < 2; drag: c h < 2
+            got = (2.0, 2.0)
+        _LIMITS[method] = got
+    return got
+
+
+class Analysis:
+    """The stiffness of one plan: ``omega`` [rad/s], damping rate ``c``
+    [1/s], and where the stiffest mode sits (``particle``, ``spring``)."""
+
+    def __init__(self, plan):
+        w = np.asarray(plan.inv_mass, np.float64)
+        self.omega = 0.0
+        self.c_drag = 0.0
+        self.c_spring = 0.0
+        self.particle = None
+        self.spring = None
+        self.ks = self.kd = None
+        self.drag = None
+        self.has_fields = bool(getattr(plan, "fields", None))
+        n = w.shape[0]
+        if plan.drag is not None and n:
+            self.drag = float(plan.drag)
+            self.c_drag = self.drag * float(w.max())
+        s = plan.springs
+        if s is not None and n:
+            a, b = s.a, s.b
+            ks = s.ks.astype(np.float64)
+            kd = s.kd.astype(np.float64)
+            wa, wb = w[a], w[b]
+            g = np.sqrt(wa * wb)
+            rows = np.bincount(a, ks * (wa + g), n) + np.bincount(b, ks * (wb + g), n)
+            drows = np.bincount(a, kd * (wa + g), n) + np.bincount(b, kd * (wb + g), n)
+            i = int(np.argmax(rows))
+            self.omega = math.sqrt(max(float(rows[i]), 0.0))
+            self.c_spring = float(drows.max())
+            if rows[i] > 0:
+                at = np.flatnonzero((a == i) | (b == i))
+                j = int(at[np.argmax(ks[at])])
+                self.particle, self.spring = i, j
+                self.ks, self.kd = float(ks[j]), float(kd[j])
+                self.pair = (int(a[j]), int(b[j]))
+                self.mass = float(plan.mass[i])
+
+    @property
+    def c(self):
+        return self.c_drag + self.c_spring
+
+    def stable_dt(self, method):
+        yI, yR = limits(method)
+        if math.isinf(yI) and math.isinf(yR):
+            return math.inf
+        out = math.inf
+        om, c = self.omega, self.c
+        if om > 0:
+            if yI > 0:
+                out = min(out, yI / om)
+            elif method == "midpoint":
+                out = min(out, (4 * c / om**4) ** (1 / 3))
+            else:
+                out = min(out, c / om**2)
+        if c > 0:
+            out = min(out, yR / c)
+        return float(out)
+
+
+def analysis(plan):
+    """The plan's :class:`Analysis`, computed once per plan (a plan is rebuilt
+    whenever its scene changes)."""
+    got = plan.__dict__.get("_stability")
+    if got is None:
+        got = plan.__dict__["_stability"] = Analysis(plan)
+    return got
+
+
+def stable_dt(plan, method):
+    """The stable-step estimate [s] of ``method`` for ``plan``."""
+    return analysis(plan).stable_dt(method)
+
+
+def explain(plan, method, dt):
+    """A sentence on the likely cause of a blow-up and its fix."""
+    if not hasattr(plan, "inv_mass"):  # tracers: a flow field
+        return ("Likely cause: dt too large for the flow field, or a field that grows; "
+                "fix: a smaller dt or the adaptive method rk45.")
+    an = analysis(plan)
+    sdt = an.stable_dt(method)
+    parts = []
+    if an.spring is not None:
+        parts.append(f"the stiffest spring is spring {an.spring} (ks = {an.ks:g} N/m, "
+                     f"kd = {an.kd:g} N s/m, between particles {an.pair[0]} and {an.pair[1]}; "
+                     f"particle {an.particle} of mass {an.mass:g} kg), "
+                     f"omega_max = {an.omega:.4g} rad/s")
+    if an.drag is not None:
+        parts.append(f"drag k = {an.drag:g} kg/s on a lightest free mass gives a damping rate "
+                     f"{an.c_drag:.4g} 1/s")
+    if an.has_fields:
+        parts.append("force fields may add stiffness the estimate does not see")
+    cause = "; ".join(parts) if parts else "no springs or drag limit the step"
+    if dt is None:
+        where = ""
+    elif math.isinf(sdt):
+        where = f" dt = {dt:g} s has no stability limit from springs or drag for {method};"
+    elif sdt == 0:
+        where = (f" {method} is unstable for any dt on undamped springs "
+                 f"(stable_dt = 0);")
+    else:
+        where = (f" dt = {dt:g} s is {dt / sdt:.3g} times scene.stable_dt({method!r}) = "
+                 f"{sdt:.4g} s;")
+    fix = "Fix: "
+    if 0 < sdt < math.inf:
+        fix += f"a smaller dt, e.g. dt = {0.5 * sdt:.3g} s (half the estimate), "
+    else:
+        fix += "a smaller dt, "
+    fix += ("or method=\"implicit_euler\" (unconditionally stable for springs and drag).")
+    return f"Likely cause: {cause};{where} {fix}"
