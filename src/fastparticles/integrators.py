@@ -152,12 +152,20 @@ class Integrator:
             self.check_system(system)
         own = guard is None and check_every
         if own:
-            guard = Guard(plan, state, self.name, dt, n * dt, check_every)
+            # The fused path takes its start snapshot slice by slice (run_sliced).
+            guard = Guard(plan, state, self.name, dt, n * dt, check_every, start=not fused)
         if system is not None:
             self._begin(system, state)
         done = 0
         while done < n:
             c = n - done if guard is None else guard.chunk(n - done)
+            if fused and guard is not None:
+                plan.before_step(state.xs, state.vs)
+                state.t = t0 + done * dt
+                done += c
+                guard.run_sliced(lambda sl, k: self._fused(plan, state, dt, k, sl), c,
+                                 t0 + done * dt)
+                continue
             if fused:
                 plan.before_step(state.xs, state.vs)
                 self._fused(plan, state, dt, c)
@@ -181,12 +189,13 @@ class Integrator:
     def _begin(self, system, state):
         """Called once before a run of steps (methods with caches reset them)."""
 
-    def _fused(self, plan, state, dt, n):
-        # A chunk of n steps; chunking a run gives the same bits as one call
-        # (every value goes through memory in the dtype either way).
+    def _fused(self, plan, state, dt, n, sl=slice(None)):
+        # A chunk of n steps of the particles ``sl``: the particles are
+        # independent, and chunking a run in steps gives the same bits as one
+        # call (every value goes through memory in the dtype either way).
         kernel = kfused.explicit_free.pick(plan.n)
-        xs, vs = state.xs, state.vs
-        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
+        xs, vs = state.xs[:, sl], state.vs[:, sl]
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass[sl], plan.inv_mass[sl],
                *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
                self.fused_flag, plan.drag is not None)
 
@@ -251,9 +260,15 @@ class Guard:
     reads x, v at the end, and per intermediate check one read and one copy.
     """
 
-    def __init__(self, plan, state, method, dt, span, every):
+    #: Particles per slice of the fused path (``run_sliced``): a slice's x, v,
+    #: m, 1/m and snapshot (112 bytes per particle in float64, 14 MiB) stay in
+    #: the last-level cache between the guard's passes and the kernel's.
+    SLICE = 1 << 17
+
+    def __init__(self, plan, state, method, dt, span, every, start=True):
         self.plan, self.state, self.method, self.dt = plan, state, method, dt
         self.every = int(every)
+        self.span = float(span)
         xs = state.xs
         n = xs.shape[1]
         self.sx = state.work("guard.x", xs.shape)
@@ -261,9 +276,15 @@ class Guard:
         self.out = state.work("guard.out", (kguard.blocks(n), 3), np.float64)
         self._scan = kguard.scan.pick(n)
         self._scan_copy = kguard.scan_copy.pick(n)
-        xmax, vmax, bad = self._scan_copy(*state.xs, *state.vs, *self.sx, *self.sv, self.out)
         self.steps = self.good = self.since = 0
         self.t_good, self.h_good = state.t, state.h
+        self.vlim = self.xlim = None
+        if start:
+            self._start(*self._scan_copy(*state.xs, *state.vs, *self.sx, *self.sv, self.out))
+
+    def _start(self, xmax, vmax, bad):
+        """The reference scale from the state at the call's start."""
+        state, plan = self.state, self.plan
         if bad:
             i = self._first_bad()
             raise InstabilityError(
@@ -273,7 +294,7 @@ class Guard:
         g = getattr(plan, "gravity", None)
         gmag = math.hypot(*(float(c) for c in g)) if g is not None else 0.0
         omega = stability.analysis(plan).omega if hasattr(plan, "inv_mass") else 0.0
-        T = float(span)
+        T = self.span
         V = vmax + gmag * T + (omega + 1.0 / T) * xmax
         X = xmax + V * T
         self.vscale, self.xscale = V, X
@@ -301,10 +322,44 @@ class Guard:
         ok = np.isfinite(st.xs).all(axis=0) & np.isfinite(st.vs).all(axis=0)
         return int(np.argmin(ok))
 
+    def run_sliced(self, run, c, t_end):
+        """Take ``c`` steps as ``run(sl, c)`` over slices ``sl`` of the
+        particles (independent particles only: the fused path), each slice
+        copied to the snapshot before and scanned after while it is in cache;
+        then judge the chunk.  The snapshot is the chunk's start, the last
+        good state; ``t_end``: the time after the chunk."""
+        st = self.state
+        n = st.xs.shape[1]
+        self.good, self.t_good, self.h_good = self.steps, st.t, st.h
+        mx0 = mv0 = mx1 = mv1 = 0.0
+        bad0 = bad1 = 0
+        for lo in range(0, n, self.SLICE):
+            sl = slice(lo, min(lo + self.SLICE, n))
+            X = [r[sl] for r in st.xs]
+            V = [r[sl] for r in st.vs]
+            a, b, k = self._scan_copy(*X, *V, *(r[sl] for r in self.sx),
+                                      *(r[sl] for r in self.sv), self.out)
+            mx0, mv0, bad0 = max(mx0, a), max(mv0, b), bad0 + k
+            run(sl, c)
+            a, b, k = self._scan(*X, *V, self.out)
+            mx1, mv1, bad1 = max(mx1, a), max(mv1, b), bad1 + k
+        if self.vlim is None:
+            if bad0:  # the start was bad: put it back before saying so
+                st.xs[...] = self.sx
+                st.vs[...] = self.sv
+            self._start(mx0, mv0, bad0)
+        self.steps += c
+        self.since = 0
+        st.t = t_end
+        self._judge(mx1, mv1, bad1, snapshot=False)
+
     def _check(self, snapshot):
         st = self.state
         self.since = 0
-        xmax, vmax, bad = self._scan(*st.xs, *st.vs, self.out)
+        self._judge(*self._scan(*st.xs, *st.vs, self.out), snapshot=snapshot)
+
+    def _judge(self, xmax, vmax, bad, snapshot):
+        st = self.state
         if not bad and xmax <= self.xlim and vmax <= self.vlim:
             if snapshot:
                 np.copyto(self.sx, st.xs)
