@@ -45,8 +45,8 @@ def test_guard_passes(benchmark, n):
     scan_copy, scan = kguard.scan_copy.pick(n), kguard.scan.pick(n)
 
     def go():
-        scan_copy(*st.xs, *st.vs, *sx, *sv, out)
-        scan(*st.xs, *st.vs, out)
+        scan_copy(st.xs, st.vs, sx, sv, out)
+        scan(st.xs, st.vs, out)
 
     run_bench(benchmark, go, particles=n, steps=1, rounds=20,
               traffic=18 * 8, info=dict(scene="rain", path="guard passes", dtype="float64"))

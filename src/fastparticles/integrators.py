@@ -280,7 +280,7 @@ class Guard:
         self.t_good, self.h_good = state.t, state.h
         self.vlim = self.xlim = None
         if start:
-            self._start(*self._scan_copy(*state.xs, *state.vs, *self.sx, *self.sv, self.out))
+            self._start(*self._scan_copy(state.xs, state.vs, self.sx, self.sv, self.out))
 
     def _start(self, xmax, vmax, bad):
         """The reference scale from the state at the call's start."""
@@ -335,13 +335,11 @@ class Guard:
         bad0 = bad1 = 0
         for lo in range(0, n, self.SLICE):
             sl = slice(lo, min(lo + self.SLICE, n))
-            X = [r[sl] for r in st.xs]
-            V = [r[sl] for r in st.vs]
-            a, b, k = self._scan_copy(*X, *V, *(r[sl] for r in self.sx),
-                                      *(r[sl] for r in self.sv), self.out)
+            X, V = st.xs[:, sl], st.vs[:, sl]
+            a, b, k = self._scan_copy(X, V, self.sx[:, sl], self.sv[:, sl], self.out)
             mx0, mv0, bad0 = max(mx0, a), max(mv0, b), bad0 + k
             run(sl, c)
-            a, b, k = self._scan(*X, *V, self.out)
+            a, b, k = self._scan(X, V, self.out)
             mx1, mv1, bad1 = max(mx1, a), max(mv1, b), bad1 + k
         if self.vlim is None:
             if bad0:  # the start was bad: put it back before saying so
@@ -356,7 +354,7 @@ class Guard:
     def _check(self, snapshot):
         st = self.state
         self.since = 0
-        self._judge(*self._scan(*st.xs, *st.vs, self.out), snapshot=snapshot)
+        self._judge(*self._scan(st.xs, st.vs, self.out), snapshot=snapshot)
 
     def _judge(self, xmax, vmax, bad, snapshot):
         st = self.state

@@ -37,13 +37,14 @@ def _combine(out, nb):
 
 
 @twin
-def scan(X, Y, Z, VX, VY, VZ, out):
+def scan(xs, vs, out):
     """Scale and finiteness of the state.
 
     Parameters
     ----------
-    X, Y, Z, VX, VY, VZ : ndarray, shape (N,)
-        Rows of the (3, N) positions [m] and velocities [m/s].
+    xs, vs : ndarray, shape (3, N)
+        Positions [m] and velocities [m/s] (structure of arrays; a column
+        slice of the state is fine).
     out : ndarray of float64, shape (B, 3), B >= ceil(N / BLOCK)
         Work array: per block max |x|, max |v| and the count of particles
         with a non-finite component.
@@ -57,15 +58,21 @@ def scan(X, Y, Z, VX, VY, VZ, out):
     bad : int
         Number of particles with a NaN or infinite component.
     """
-    n = X.shape[0]
+    n = xs.shape[1]
     nb = (n + BLOCK - 1) // BLOCK
     for b in prange(nb):
         lo = b * BLOCK
         hi = min(lo + BLOCK, n)
+        X = xs[0, lo:hi]
+        Y = xs[1, lo:hi]
+        Z = xs[2, lo:hi]
+        VX = vs[0, lo:hi]
+        VY = vs[1, lo:hi]
+        VZ = vs[2, lo:hi]
         mx = 0.0
         mv = 0.0
         bad = 0
-        for i in range(lo, hi):
+        for i in range(X.shape[0]):
             ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
             av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
             # x * 0 is 0 for finite x and NaN for NaN or inf.
@@ -81,18 +88,30 @@ def scan(X, Y, Z, VX, VY, VZ, out):
 
 
 @twin
-def scan_copy(X, Y, Z, VX, VY, VZ, SX, SY, SZ, SVX, SVY, SVZ, out):
-    """:func:`scan`, and copy the state to the snapshot rows ``SX .. SVZ``
-    (N,) in the same pass."""
-    n = X.shape[0]
+def scan_copy(xs, vs, sx, sv, out):
+    """:func:`scan`, and copy the state to the snapshot ``sx, sv`` (3, N)
+    in the same pass."""
+    n = xs.shape[1]
     nb = (n + BLOCK - 1) // BLOCK
     for b in prange(nb):
         lo = b * BLOCK
         hi = min(lo + BLOCK, n)
+        X = xs[0, lo:hi]
+        Y = xs[1, lo:hi]
+        Z = xs[2, lo:hi]
+        VX = vs[0, lo:hi]
+        VY = vs[1, lo:hi]
+        VZ = vs[2, lo:hi]
+        SX = sx[0, lo:hi]
+        SY = sx[1, lo:hi]
+        SZ = sx[2, lo:hi]
+        SVX = sv[0, lo:hi]
+        SVY = sv[1, lo:hi]
+        SVZ = sv[2, lo:hi]
         mx = 0.0
         mv = 0.0
         bad = 0
-        for i in range(lo, hi):
+        for i in range(X.shape[0]):
             x = X[i]
             y = Y[i]
             zz = Z[i]

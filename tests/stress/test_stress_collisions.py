@@ -1,0 +1,95 @@
+"""Collisions under stress: impacts at any speed, resting contact, a closed
+box of fast particles.  Every method."""
+
+import numpy as np
+import pytest
+
+import fastparticles as fp
+
+STRESS = pytest.mark.stress
+METHODS = fp.methods()
+
+
+def _tilted_normal():
+    n = np.array([0.3, -0.2, 1.0])
+    return n / np.linalg.norm(n)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("speed", [1e1, 1e2, 1e3, 1e4, 1e5, 1e6])
+def test_no_tunnelling(method, speed):
+    # Particles 1 m above a (tilted) plane hit it at up to 1e6 m/s: a step of
+    # 1e-3 s moves them up to 1000 m, far through the plane.  After every
+    # step they must be on the plane's side.
+    rng = np.random.default_rng(int(speed))
+    nrm = _tilted_normal()
+    n = 200
+    x = rng.random((n, 3)) * 0.5 + nrm * 1.0
+    v = -speed * (nrm + 0.3 * rng.normal(size=(n, 3)))
+    s = fp.Scene()
+    s.add_particles(x, v=v)
+    s.add(fp.Gravity())
+    s.add(fp.Plane(point=(0, 0, 0), normal=nrm, restitution=0.8, friction=0.1))
+    for _ in range(20):
+        s.step(1e-3, n=1, method=method, rtol=1e-3, atol=1e-6)
+        d = s.x @ nrm
+        assert d.min() >= -1e-12 * max(1.0, np.abs(s.x).max()), (method, speed, d.min())
+
+
+def _resting(n, steps, method):
+    rng = np.random.default_rng(0)
+    x = rng.random((n, 3)) * 10
+    x[:, 2] = 0.0
+    s = fp.Scene()
+    s.add_particles(x)
+    s.add(fp.Gravity())
+    s.add(fp.Plane(restitution=0.5, friction=0.3))
+    dt = 1e-3
+    s.step(dt, n=steps, method=method)
+    # No sinking (z >= 0), no jitter (no height gained, no normal speed left
+    # beyond what one step of gravity gives), no creep along the plane.
+    z = s.x[:, 2]
+    assert z.min() >= 0.0 and z.max() <= 9.81 * dt * dt, (method, z.min(), z.max())
+    assert np.abs(s.v[:, 2]).max() <= 9.81 * dt + 1e-12
+    np.testing.assert_allclose(s.x[:, :2], x[:, :2], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_resting_contact_quick(method):
+    _resting(1000, 2000 if method in ("euler", "symplectic_euler") else 300, method)
+
+
+@STRESS
+@pytest.mark.parametrize("method", METHODS)
+def test_resting_contact_full(method):
+    _resting(10**4, 10**4, method)
+
+
+def _box(n, steps, method, speed=300.0, seed=0):
+    rng = np.random.default_rng(seed)
+    s = fp.Scene()
+    s.add_particles(0.05 + 0.9 * rng.random((n, 3)), v=speed * rng.normal(size=(n, 3)))
+    s.add(fp.Gravity())
+    for axis in range(3):
+        for side in (0.0, 1.0):
+            nrm = np.zeros(3)
+            nrm[axis] = 1.0 if side == 0.0 else -1.0
+            p = np.zeros(3)
+            p[axis] = side
+            s.add(fp.Plane(point=p, normal=nrm, restitution=1.0, friction=0.0))
+    dt = 1e-3  # a step moves a particle about a third of the box
+    for _ in range(10):
+        s.step(dt, n=steps // 10, method=method, rtol=1e-3, atol=1e-6)
+        assert s.x.min() >= 0.0 and s.x.max() <= 1.0, (method, s.x.min(), s.x.max())
+    assert np.all(np.isfinite(s.v))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_closed_box_quick(method):
+    _box(2000, 100 if method != "rk45" else 20, method)
+
+
+@STRESS
+@pytest.mark.parametrize("method", METHODS)
+def test_closed_box_full(method):
+    _box(5000, 2000, method, speed=3000.0)
