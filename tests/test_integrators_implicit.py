@@ -61,8 +61,8 @@ def test_stiff_hanging_spring_settles_at_equilibrium():
     np.testing.assert_array_equal(s.x[0], 0.0)
     # the same step is far past every explicit limit
     e = hanging(ks, m)
-    e.step(dt, n=20, method="symplectic_euler")
-    assert not np.all(np.abs(e.x[1] - [0, 0, z_eq]) < 1.0)
+    with pytest.warns(fp.StabilityWarning), pytest.raises(fp.InstabilityError):
+        e.step(dt, n=20, method="symplectic_euler")
 
 
 def test_energy_of_undamped_oscillator_shrinks_by_1_over_1_plus_y2():

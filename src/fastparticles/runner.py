@@ -132,7 +132,11 @@ def execute(scene, settings, writer=None, progress=False, desc="run"):
             if first is None:
                 first = time.perf_counter()
     except InstabilityError as e:
-        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {e}") from None
+        sdt = e.stable_dt
+        hint = (f"use a smaller --dt (stable_dt estimate {sdt:.3g} s) or --method implicit_euler"
+                if sdt is not None and 0 < sdt < math.inf else
+                "use a smaller --dt or --method implicit_euler")
+        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {e} ({hint})") from None
     finally:
         bar.close()
     end = time.perf_counter()

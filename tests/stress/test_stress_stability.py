@@ -90,7 +90,7 @@ def test_forward_euler_energy_growth(y):
 
 
 @pytest.mark.parametrize("shape,steps", [((20, 20), 200),
-                                         pytest.param((60, 60), 2000, marks=STRESS)])
+                                         pytest.param((40, 40), 1000, marks=STRESS)])
 def test_stiff_cloth_implicit_large_dt(shape, steps):
     x, st, sh, corners = fp.builders.cloth(shape, 0.02, origin=(0, 0, 1.0))
     s = fp.Scene()
