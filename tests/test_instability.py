@@ -91,7 +91,10 @@ def test_growth_is_relative_not_absolute():
     assert np.all(np.isfinite(s.x)) and s.t == 300.0
 
 
-def test_fused_path_drag_instability():
+@pytest.mark.parametrize("slice_", [None, 300])
+def test_fused_path_drag_instability(slice_, monkeypatch):
+    if slice_:
+        monkeypatch.setattr(integrators.Guard, "SLICE", slice_)
     # Forward Euler with drag: v *= (1 - k dt / m) per step, unstable for k dt / m > 2.
     def make():
         s = fp.Scene()
@@ -212,8 +215,11 @@ def test_stable_runs_identical_with_guard_on_and_off(method):
     assert same(a, b) and np.array_equal(ta.x, tb.x)
 
 
+@pytest.mark.parametrize("slice_", [None, 700])
 @pytest.mark.parametrize("method", ["euler", "symplectic_euler"])
-def test_fused_identical_with_guard_on_and_off(method):
+def test_fused_identical_with_guard_on_and_off(method, slice_, monkeypatch):
+    if slice_:  # several slices (the fused path guards slice by slice)
+        monkeypatch.setattr(integrators.Guard, "SLICE", slice_)
     def make():
         s = fp.Scene()
         rng = np.random.default_rng(1)
@@ -264,3 +270,28 @@ def test_nonfinite_at_start_is_reported():
     s.x[1, 0] = np.nan  # through the live view: the setter would refuse it
     with pytest.raises(fp.InstabilityError, match="start of the call"):
         s.step(1e-3)
+
+
+@pytest.mark.parametrize("n", [0, 1, 4095, 4097, 30000])
+def test_guard_kernels_match_numpy(n, rng):
+    from fastparticles.kernels import guard as kguard
+
+    xs = rng.normal(size=(3, n)) * 10
+    vs = rng.normal(size=(3, n))
+    if n > 3:
+        xs[1, n // 2] = np.nan
+        vs[2, n - 1] = -np.inf
+    ok = np.isfinite(xs).all(0) & np.isfinite(vs).all(0)
+    with np.errstate(invalid="ignore"):
+        want = (np.nanmax(np.abs(xs), initial=0.0), np.nanmax(np.abs(vs), initial=0.0),
+                int((~ok).sum()))
+    out = np.zeros((kguard.blocks(n), 3))
+    for variant in ("serial", "parallel"):
+        assert getattr(kguard.scan, variant)(xs, vs, out) == want
+        sx, sv = np.zeros_like(xs), np.zeros_like(vs)
+        assert getattr(kguard.scan_copy, variant)(xs, vs, sx, sv, out) == want
+        assert np.array_equal(sx, xs, equal_nan=True) and np.array_equal(sv, vs, equal_nan=True)
+        if n > 10:  # a column slice, as the fused path passes
+            sl = slice(3, n - 2)
+            got = getattr(kguard.scan, variant)(xs[:, sl], vs[:, sl], out)
+            assert got[0] == np.nanmax(np.abs(xs[:, sl]))

@@ -18,6 +18,11 @@ to a flow field.  ``advance(plan, state, dt, n)`` accepts either a Plan or
 a system.  Explicit Euler methods with a fused kernel use it when the plan
 says particles are independent; the fused kernel does the same arithmetic
 as the generic step.
+
+Every run of steps is watched by a :class:`Guard` (blow-up detection): the
+steps run in chunks of ``check_every``, each followed by a check, and a
+failed check puts the state back to the last check that passed and raises
+:class:`~fastparticles.InstabilityError`.
 """
 
 import math
