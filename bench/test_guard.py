@@ -2,11 +2,14 @@
 forward Euler, time-fused, 100 steps per call, with the guard on (the
 default ``check_every``) and off (``check_every=0``).  The budget is 5%.
 
-The guard adds per call one pass that reads x, v and writes the snapshot
-(``kernels.guard.scan_copy``) and one that reads x, v at the end
-(``scan``); compare ``guard_on`` with ``guard_off`` (minimum times; the
-machine is shared, so medians are noisy).  ``test_guard_passes`` times the
-two passes alone.
+On this path the guard runs the fused kernel itself
+(``kernels.guard.fused_guarded``, one launch): per slice of 2^14 particles
+(L2-sized) one thread scans and copies the slice to the snapshot, steps it,
+and scans it again, so the guard's passes read cached data and only the
+snapshot writes reach memory.  ``test_guard_overhead`` interleaves on and
+off call by call (the fairest comparison on a shared machine; minimum
+times).  ``test_guard_passes`` times whole-array passes (scan_copy + scan,
+what the other paths pay per call) alone.
 """
 
 import numpy as np

@@ -157,7 +157,7 @@ class Integrator:
             self.check_system(system)
         own = guard is None and check_every
         if own:
-            # The fused path takes its start snapshot slice by slice (run_sliced).
+            # The fused path takes its start snapshot slice by slice (run_fused).
             guard = Guard(plan, state, self.name, dt, n * dt, check_every, start=not fused)
         if system is not None:
             self._begin(system, state)
@@ -168,8 +168,7 @@ class Integrator:
                 plan.before_step(state.xs, state.vs)
                 state.t = t0 + done * dt
                 done += c
-                guard.run_sliced(lambda sl, k: self._fused(plan, state, dt, k, sl), c,
-                                 t0 + done * dt)
+                guard.run_fused(plan, self.fused_flag, c, t0 + done * dt)
                 continue
             if fused:
                 plan.before_step(state.xs, state.vs)
@@ -194,13 +193,12 @@ class Integrator:
     def _begin(self, system, state):
         """Called once before a run of steps (methods with caches reset them)."""
 
-    def _fused(self, plan, state, dt, n, sl=slice(None)):
-        # A chunk of n steps of the particles ``sl``: the particles are
-        # independent, and chunking a run in steps gives the same bits as one
-        # call (every value goes through memory in the dtype either way).
+    def _fused(self, plan, state, dt, n):
+        # A chunk of n steps; chunking a run in steps gives the same bits as
+        # one call (every value goes through memory in the dtype either way).
         kernel = kfused.explicit_free.pick(plan.n)
-        xs, vs = state.xs[:, sl], state.vs[:, sl]
-        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass[sl], plan.inv_mass[sl],
+        xs, vs = state.xs, state.vs
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
                *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
                self.fused_flag, plan.drag is not None)
 
@@ -265,10 +263,10 @@ class Guard:
     reads x, v at the end, and per intermediate check one read and one copy.
     """
 
-    #: Particles per slice of the fused path (``run_sliced``): a slice's x, v,
-    #: m, 1/m and snapshot (112 bytes per particle in float64, 14 MiB) stay in
-    #: the last-level cache between the guard's passes and the kernel's.
-    SLICE = 1 << 17
+    #: Particles per slice of the fused path (``run_fused``): a slice's x, v,
+    #: m, 1/m and snapshot (112 bytes per particle in float64, 1.75 MiB) stay
+    #: in a core's 2 MiB L2 between the guard's passes and the kernel's.
+    SLICE = 1 << 14
 
     def __init__(self, plan, state, method, dt, span, every, start=True):
         self.plan, self.state, self.method, self.dt = plan, state, method, dt
@@ -327,25 +325,24 @@ class Guard:
         ok = np.isfinite(st.xs).all(axis=0) & np.isfinite(st.vs).all(axis=0)
         return int(np.argmin(ok))
 
-    def run_sliced(self, run, c, t_end):
-        """Take ``c`` steps as ``run(sl, c)`` over slices ``sl`` of the
-        particles (independent particles only: the fused path), each slice
-        copied to the snapshot before and scanned after while it is in cache;
-        then judge the chunk.  The snapshot is the chunk's start, the last
-        good state; ``t_end``: the time after the chunk."""
+    def run_fused(self, plan, symplectic, c, t_end):
+        """Take ``c`` time-fused steps (independent particles only) as one
+        launch of ``kernels.guard.fused_guarded``: slices of ``SLICE``
+        particles, each copied to the snapshot and scanned before and
+        scanned after its steps while in cache; then judge the chunk.  The
+        snapshot is the chunk's start, the last good state; ``t_end``: the
+        time after the chunk."""
         st = self.state
         n = st.xs.shape[1]
         self.good, self.t_good, self.h_good = self.steps, st.t, st.h
-        mx0 = mv0 = mx1 = mv1 = 0.0
-        bad0 = bad1 = 0
-        for lo in range(0, n, self.SLICE):
-            sl = slice(lo, min(lo + self.SLICE, n))
-            X, V = st.xs[:, sl], st.vs[:, sl]
-            a, b, k = self._scan_copy(X, V, self.sx[:, sl], self.sv[:, sl], self.out)
-            mx0, mv0, bad0 = max(mx0, a), max(mv0, b), bad0 + k
-            run(sl, c)
-            a, b, k = self._scan(X, V, self.out)
-            mx1, mv1, bad1 = max(mx1, a), max(mv1, b), bad1 + k
+        ns = max(1, -(-n // self.SLICE))
+        out0 = st.work("guard.out0", (ns, 3), np.float64)
+        out1 = st.work("guard.out1", (ns, 3), np.float64)
+        dt = self.dt
+        mx0, mv0, bad0, mx1, mv1, bad1 = kguard.fused_guarded.pick(n)(
+            st.xs, st.vs, self.sx, self.sv, plan.mass, plan.inv_mass, *plan.free_params(),
+            plan.v_rest(dt), plan.dtype.type(dt), c, symplectic, plan.drag is not None,
+            self.SLICE, out0, out1)
         if self.vlim is None:
             if bad0:  # the start was bad: put it back before saying so
                 st.xs[...] = self.sx

@@ -13,6 +13,7 @@ block, written only by that block's iteration) and are combined serially.
 """
 
 from .._jit import jit, prange, twin
+from .fused import explicit_free as _free
 
 #: Particles per block of the reduction.
 BLOCK = 4096
@@ -134,3 +135,74 @@ def scan_copy(xs, vs, sx, sv, out):
         out[b, 1] = mv
         out[b, 2] = bad
     return _combine(out, nb)
+
+
+@jit
+def _scan_rows(X, Y, Z, VX, VY, VZ):
+    """:func:`scan` of one slice, as (N,) rows (range(0, n) over row views so
+    that LLVM vectorises, as in ``kernels.fused``)."""
+    mx = 0.0
+    mv = 0.0
+    bad = 0
+    for i in range(X.shape[0]):
+        ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
+        av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
+        z = X[i] * 0 + Y[i] * 0 + Z[i] * 0 + VX[i] * 0 + VY[i] * 0 + VZ[i] * 0
+        bad += z != 0
+        mx = ax if ax > mx else mx
+        mv = av if av > mv else mv
+    return mx, mv, bad
+
+
+@jit
+def _copy_row(A, B):
+    for i in range(A.shape[0]):
+        B[i] = A[i]
+
+
+_free_serial = _free.serial
+
+
+@twin
+def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
+                  n_steps, symplectic, drag, slice_size, out0, out1):
+    """The time-fused explicit step (``kernels.fused.explicit_free``, called
+    unchanged) on slices of ``slice_size`` particles, each slice copied to the
+    snapshot ``sx, sv`` and scanned before and scanned after its steps by the
+    same thread while it is in cache.  One launch; slices are independent
+    (the fused path is only taken when particles are).
+
+    ``out0``/``out1`` (S, 3) float64 work rows, S >= number of slices.
+    Returns ``(xmax0, vmax0, bad0, xmax1, vmax1, bad1)``: :func:`scan` of
+    the state before and after.  Other arguments as for ``explicit_free``.
+    """
+    n = xs.shape[1]
+    ns = (n + slice_size - 1) // slice_size
+    for s in prange(ns):
+        lo = s * slice_size
+        hi = min(lo + slice_size, n)
+        X = xs[0, lo:hi]
+        Y = xs[1, lo:hi]
+        Z = xs[2, lo:hi]
+        VX = vs[0, lo:hi]
+        VY = vs[1, lo:hi]
+        VZ = vs[2, lo:hi]
+        mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
+        _copy_row(X, sx[0, lo:hi])
+        _copy_row(Y, sx[1, lo:hi])
+        _copy_row(Z, sx[2, lo:hi])
+        _copy_row(VX, sv[0, lo:hi])
+        _copy_row(VY, sv[1, lo:hi])
+        _copy_row(VZ, sv[2, lo:hi])
+        out0[s, 0] = mx
+        out0[s, 1] = mv
+        out0[s, 2] = bad
+        _free_serial(X, Y, Z, VX, VY, VZ, mass[lo:hi], inv_mass[lo:hi], gx, gy, gz, k, pp, pn,
+                     kr, mu, v_rest, dt, n_steps, symplectic, drag)
+        mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
+        out1[s, 0] = mx
+        out1[s, 1] = mv
+        out1[s, 2] = bad
+    a = _combine(out0, ns)
+    b = _combine(out1, ns)
+    return a[0], a[1], a[2], b[0], b[1], b[2]
