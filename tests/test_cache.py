@@ -14,7 +14,7 @@ import numpy as np
 import numba
 import fastparticles as fp
 from fastparticles import cli
-from fastparticles.kernels import collisions, energy, forces, fused, linalg
+from fastparticles.kernels import collisions, energy, forces, fused, guard, linalg
 from fastparticles._jit import Twin
 
 with contextlib.redirect_stdout(io.StringIO()):
@@ -26,7 +26,7 @@ for dtype in (np.float64, np.float32):                      # the time-fused pat
     s.step(1e-3, 5, method="euler")
 
 hits, misses, used = 0, {}, []
-for mod in (collisions, energy, forces, fused, linalg):
+for mod in (collisions, energy, forces, fused, guard, linalg):
     for name, obj in vars(mod).items():
         ds = obj.dispatchers if isinstance(obj, Twin) else (
             (obj,) if isinstance(obj, numba.core.registry.CPUDispatcher) else ())
@@ -57,6 +57,8 @@ def test_second_process_compiles_nothing(tmp_path):
     assert second["misses"] == {}, f"compiled again: {second['misses']}"
     assert second["hits"] > 0
     # the kernels of the demo (springs, one-pass update) and of the fused path
+    # (with the blow-up guard on, the fused path runs explicit_free inside
+    # guard.fused_guarded)
     for name in ("derivative_springs_serial", "explicit_update_serial",
-                 "explicit_free_serial", "kinetic"):
+                 "fused_guarded_serial", "scan_copy_serial", "kinetic"):
         assert name in second["used"], name

@@ -12,7 +12,12 @@ for any thread count.  The per-block results go to ``out`` (one row per
 block, written only by that block's iteration) and are combined serially.
 """
 
+import hashlib
+import inspect
+
 from .._jit import jit, prange, twin
+from . import collisions as _collisions
+from . import fused as _fused
 from .fused import explicit_free as _free
 
 #: Particles per block of the reduction.
@@ -163,7 +168,19 @@ def _copy_row(A, B):
 _free_serial = _free.serial
 
 
-@twin
+def _dependency_tag():
+    # Numba's disk cache is invalidated by changes to the file that defines a
+    # kernel, not to the kernels it calls.  fused_guarded compiles
+    # fused.explicit_free (and collisions.collide_one) into itself, so its
+    # cache entry is named after a hash of those sources: an edit there
+    # recompiles it instead of loading stale code.
+    try:
+        src = "".join(inspect.getsource(m) for m in (_fused, _collisions))
+    except (OSError, TypeError):  # no sources installed: nothing can change
+        return "nosrc"
+    return hashlib.sha1(src.encode()).hexdigest()[:12]
+
+
 def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
                   n_steps, symplectic, drag, slice_size, out0, out1):
     """The time-fused explicit step (``kernels.fused.explicit_free``, called
@@ -206,3 +223,7 @@ def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu,
     a = _combine(out0, ns)
     b = _combine(out1, ns)
     return a[0], a[1], a[2], b[0], b[1], b[2]
+
+
+fused_guarded.__qualname__ = f"fused_guarded_{_dependency_tag()}"
+fused_guarded = twin(fused_guarded)
