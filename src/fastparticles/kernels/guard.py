@@ -1,0 +1,229 @@
+"""Blow-up guard: one pass over the (3, N) state that finds its scale and
+whether it is finite, optionally copying it to a snapshot in the same pass.
+
+The integrators (``integrators.Guard``) call these every K steps.  Each
+pass reads x and v once (and, with the copy, writes the snapshot once), so
+its cost is that of one memory pass over 6 values per particle (12 with the
+copy), taken once per K steps.
+
+Results are maxima and counts, which do not depend on the order in which
+blocks are combined, so the serial and parallel copies give the same values
+for any thread count.  The per-block results go to ``out`` (one row per
+block, written only by that block's iteration) and are combined serially.
+"""
+
+import hashlib
+import inspect
+
+from .._jit import jit, prange, twin
+from . import collisions as _collisions
+from . import fused as _fused
+from .fused import explicit_free as _free
+
+#: Particles per block of the reduction.
+BLOCK = 4096
+
+
+def blocks(n):
+    """Rows the ``out`` work array needs for ``n`` particles."""
+    return max(1, (n + BLOCK - 1) // BLOCK)
+
+
+@jit
+def _combine(out, nb):
+    """Maxima and the total count over the per-block rows, in block order."""
+    mx = 0.0
+    mv = 0.0
+    bad = 0
+    for b in range(nb):
+        mx = out[b, 0] if out[b, 0] > mx else mx
+        mv = out[b, 1] if out[b, 1] > mv else mv
+        bad += int(out[b, 2])
+    return mx, mv, bad
+
+
+@twin
+def scan(xs, vs, out):
+    """Scale and finiteness of the state.
+
+    Parameters
+    ----------
+    xs, vs : ndarray, shape (3, N)
+        Positions [m] and velocities [m/s] (structure of arrays; a column
+        slice of the state is fine).
+    out : ndarray of float64, shape (B, 3), B >= ceil(N / BLOCK)
+        Work array: per block max |x|, max |v| and the count of particles
+        with a non-finite component.
+
+    Returns
+    -------
+    xmax : float
+        Largest |component| of x [m] (NaN ignored, inf counted).
+    vmax : float
+        Largest |component| of v [m/s] (NaN ignored, inf counted).
+    bad : int
+        Number of particles with a NaN or infinite component.
+    """
+    n = xs.shape[1]
+    nb = (n + BLOCK - 1) // BLOCK
+    for b in prange(nb):
+        lo = b * BLOCK
+        hi = min(lo + BLOCK, n)
+        X = xs[0, lo:hi]
+        Y = xs[1, lo:hi]
+        Z = xs[2, lo:hi]
+        VX = vs[0, lo:hi]
+        VY = vs[1, lo:hi]
+        VZ = vs[2, lo:hi]
+        mx = 0.0
+        mv = 0.0
+        bad = 0
+        for i in range(X.shape[0]):
+            ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
+            av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
+            # x * 0 is 0 for finite x and NaN for NaN or inf.
+            z = X[i] * 0 + Y[i] * 0 + Z[i] * 0 + VX[i] * 0 + VY[i] * 0 + VZ[i] * 0
+            bad += z != 0
+            # A NaN compares false, so NaNs drop out of the maxima.
+            mx = ax if ax > mx else mx
+            mv = av if av > mv else mv
+        out[b, 0] = mx
+        out[b, 1] = mv
+        out[b, 2] = bad
+    return _combine(out, nb)
+
+
+@twin
+def scan_copy(xs, vs, sx, sv, out):
+    """:func:`scan`, and copy the state to the snapshot ``sx, sv`` (3, N)
+    in the same pass."""
+    n = xs.shape[1]
+    nb = (n + BLOCK - 1) // BLOCK
+    for b in prange(nb):
+        lo = b * BLOCK
+        hi = min(lo + BLOCK, n)
+        X = xs[0, lo:hi]
+        Y = xs[1, lo:hi]
+        Z = xs[2, lo:hi]
+        VX = vs[0, lo:hi]
+        VY = vs[1, lo:hi]
+        VZ = vs[2, lo:hi]
+        SX = sx[0, lo:hi]
+        SY = sx[1, lo:hi]
+        SZ = sx[2, lo:hi]
+        SVX = sv[0, lo:hi]
+        SVY = sv[1, lo:hi]
+        SVZ = sv[2, lo:hi]
+        mx = 0.0
+        mv = 0.0
+        bad = 0
+        for i in range(X.shape[0]):
+            x = X[i]
+            y = Y[i]
+            zz = Z[i]
+            vx = VX[i]
+            vy = VY[i]
+            vz = VZ[i]
+            SX[i] = x
+            SY[i] = y
+            SZ[i] = zz
+            SVX[i] = vx
+            SVY[i] = vy
+            SVZ[i] = vz
+            ax = max(abs(x), abs(y), abs(zz))
+            av = max(abs(vx), abs(vy), abs(vz))
+            z = x * 0 + y * 0 + zz * 0 + vx * 0 + vy * 0 + vz * 0
+            bad += z != 0
+            mx = ax if ax > mx else mx
+            mv = av if av > mv else mv
+        out[b, 0] = mx
+        out[b, 1] = mv
+        out[b, 2] = bad
+    return _combine(out, nb)
+
+
+@jit
+def _scan_rows(X, Y, Z, VX, VY, VZ):
+    """:func:`scan` of one slice, as (N,) rows (range(0, n) over row views so
+    that LLVM vectorises, as in ``kernels.fused``)."""
+    mx = 0.0
+    mv = 0.0
+    bad = 0
+    for i in range(X.shape[0]):
+        ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
+        av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
+        z = X[i] * 0 + Y[i] * 0 + Z[i] * 0 + VX[i] * 0 + VY[i] * 0 + VZ[i] * 0
+        bad += z != 0
+        mx = ax if ax > mx else mx
+        mv = av if av > mv else mv
+    return mx, mv, bad
+
+
+@jit
+def _copy_row(A, B):
+    for i in range(A.shape[0]):
+        B[i] = A[i]
+
+
+_free_serial = _free.serial
+
+
+def _dependency_tag():
+    # Numba's disk cache is invalidated by changes to the file that defines a
+    # kernel, not to the kernels it calls.  fused_guarded compiles
+    # fused.explicit_free (and collisions.collide_one) into itself, so its
+    # cache entry is named after a hash of those sources: an edit there
+    # recompiles it instead of loading stale code.
+    try:
+        src = "".join(inspect.getsource(m) for m in (_fused, _collisions))
+    except (OSError, TypeError):  # no sources installed: nothing can change
+        return "nosrc"
+    return hashlib.sha1(src.encode()).hexdigest()[:12]
+
+
+def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
+                  n_steps, symplectic, drag, slice_size, out0, out1):
+    """The time-fused explicit step (``kernels.fused.explicit_free``, called
+    unchanged) on slices of ``slice_size`` particles, each slice copied to the
+    snapshot ``sx, sv`` and scanned before and scanned after its steps by the
+    same thread while it is in cache.  One launch; slices are independent
+    (the fused path is only taken when particles are).
+
+    ``out0``/``out1`` (S, 3) float64 work rows, S >= number of slices.
+    Returns ``(xmax0, vmax0, bad0, xmax1, vmax1, bad1)``: :func:`scan` of
+    the state before and after.  Other arguments as for ``explicit_free``.
+    """
+    n = xs.shape[1]
+    ns = (n + slice_size - 1) // slice_size
+    for s in prange(ns):
+        lo = s * slice_size
+        hi = min(lo + slice_size, n)
+        X = xs[0, lo:hi]
+        Y = xs[1, lo:hi]
+        Z = xs[2, lo:hi]
+        VX = vs[0, lo:hi]
+        VY = vs[1, lo:hi]
+        VZ = vs[2, lo:hi]
+        mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
+        _copy_row(X, sx[0, lo:hi])
+        _copy_row(Y, sx[1, lo:hi])
+        _copy_row(Z, sx[2, lo:hi])
+        _copy_row(VX, sv[0, lo:hi])
+        _copy_row(VY, sv[1, lo:hi])
+        _copy_row(VZ, sv[2, lo:hi])
+        out0[s, 0] = mx
+        out0[s, 1] = mv
+        out0[s, 2] = bad
+        _free_serial(X, Y, Z, VX, VY, VZ, mass[lo:hi], inv_mass[lo:hi], gx, gy, gz, k, pp, pn,
+                     kr, mu, v_rest, dt, n_steps, symplectic, drag)
+        mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
+        out1[s, 0] = mx
+        out1[s, 1] = mv
+        out1[s, 2] = bad
+    a = _combine(out0, ns)
+    b = _combine(out1, ns)
+    return a[0], a[1], a[2], b[0], b[1], b[2]
+
+
+fused_guarded.__qualname__ = f"fused_guarded_{_dependency_tag()}"
+fused_guarded = twin(fused_guarded)
