@@ -126,7 +126,7 @@ def test_fused_contact_test_counts_nan_as_contact(kernels, method, uniform):
         st.vs[2, 5] = -3.0                     # moving towards it
         scenes.append(s)
     a, b = scenes
-    a.step(1e-3, n=3, method=method)
+    a.step(1e-3, n=3, method=method, check_every=0)  # the guard would refuse NaN
     generic(b, method, 1e-3, 3)
     np.testing.assert_array_equal(a.x, b.x)   # NaN == NaN here
     np.testing.assert_array_equal(a.v, b.v)

@@ -75,6 +75,11 @@ def attempt(s, action):
     except (ValueError, TypeError):
         assert snapshot(s) == before
         return False
+    except fp.InstabilityError:
+        # a valid but absurd input (dt = 1e37) blows up: within the few
+        # steps these tests take, the last good state is the start
+        assert snapshot(s) == before
+        return False
     return True
 
 
