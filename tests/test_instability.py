@@ -295,3 +295,36 @@ def test_guard_kernels_match_numpy(n, rng):
             sl = slice(3, n - 2)
             got = getattr(kguard.scan, variant)(xs[:, sl], vs[:, sl], out)
             assert got[0] == np.nanmax(np.abs(xs[:, sl]))
+
+
+@pytest.mark.parametrize("method", ["euler", "symplectic_euler"])
+def test_fused_steps_that_cannot_blow_up_skip_the_snapshot(method):
+    # Independent particles below the drag limit cannot blow up: after the
+    # first (scanned) call, per-step calls run the plain fused kernel with
+    # analytic bounds instead of a snapshot, and give the same bits.
+    def rain():
+        s = fp.Scene()
+        rng = np.random.default_rng(3)
+        s.add_particles(rng.uniform(0, 1, (3000, 3)) + [0, 0, 0.2],
+                        v=rng.normal(scale=2.0, size=(3000, 3)), mass=rng.uniform(0.5, 2, 3000))
+        s.add(fp.Gravity())
+        s.add(fp.Drag(k=0.3))
+        s.add(fp.Plane(restitution=0.7, friction=0.2))
+        return s
+
+    a, b = rain(), rain()
+    dt = 1e-3
+    for _ in range(40):
+        a.step(dt, method=method)
+    b.step(dt, n=40, method=method, check_every=0)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+    st = a._state
+    assert ("work", "guard.x") not in st._scratch  # no snapshot was ever needed
+    xb, vb = st.scan_max
+    assert np.abs(a.x).max() <= xb and np.abs(a.v).max() <= vb  # the bounds hold
+    # Past the drag limit (k dt / m > 2 for the lightest mass) the guard is back.
+    with pytest.raises(fp.InstabilityError):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", fp.StabilityWarning)
+            a.step(10.0, n=200, method=method)
+    assert np.isfinite(a.x).all() and np.isfinite(a.v).all() and a.t >= 40 * dt - 1e-12

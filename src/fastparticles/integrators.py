@@ -194,13 +194,7 @@ class Integrator:
         """Called once before a run of steps (methods with caches reset them)."""
 
     def _fused(self, plan, state, dt, n):
-        # A chunk of n steps; chunking a run in steps gives the same bits as
-        # one call (every value goes through memory in the dtype either way).
-        kernel = kfused.explicit_free.pick(plan.n)
-        xs, vs = state.xs, state.vs
-        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
-               *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
-               self.fused_flag, plan.drag is not None)
+        fused_steps(plan, state, dt, n, self.fused_flag)
 
     def _step_fused(self, plan, state, t, dt):
         # Coupled particles: the derivative, then update and planes in one
@@ -238,6 +232,18 @@ def get(method):
                          f"{', '.join(names())}") from None
 
 
+def fused_steps(plan, state, dt, n, symplectic):
+    """``n`` time-fused explicit steps of independent particles
+    (``kernels.fused.explicit_free``).  Chunking a run in steps gives the
+    same bits as one call (every value goes through memory in the dtype
+    either way)."""
+    kernel = kfused.explicit_free.pick(plan.n)
+    xs, vs = state.xs, state.vs
+    kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], plan.mass, plan.inv_mass,
+           *plan.free_params(), plan.v_rest(dt), plan.dtype.type(dt), n,
+           symplectic, plan.drag is not None)
+
+
 # -- blow-up detection ---------------------------------------------------------------
 class Guard:
     """Blow-up detection over one call (``step``, ``run``, ``advance_to``).
@@ -261,6 +267,10 @@ class Guard:
     ``guard.x``/``guard.v``: 6 values per particle, as much as x and v);
     per call one pass that reads x, v and writes the snapshot, one that
     reads x, v at the end, and per intermediate check one read and one copy.
+    Time-fused calls that provably cannot blow up (independent particles
+    below the drag limit, ``run_fused``) cost nothing: no snapshot, no scan,
+    only analytic bounds carried from the last scan.  Values written into
+    ``scene.x``/``scene.v`` views are seen by the next scanned call.
     """
 
     #: Particles per slice of the fused path (``run_fused``): a slice's x, v,
@@ -274,8 +284,11 @@ class Guard:
         self.span = float(span)
         xs = state.xs
         n = xs.shape[1]
-        self.sx = state.work("guard.x", xs.shape)
-        self.sv = state.work("guard.v", xs.shape)
+        # The snapshot is allocated on first use: a time-fused call that
+        # cannot blow up (run_fused) needs none.
+        self.sx = self.sv = None
+        if start:
+            self._snapshot_arrays()
         self.out = state.work("guard.out", (kguard.blocks(n), 3), np.float64)
         self._scan = kguard.scan.pick(n)
         self._scan_copy = kguard.scan_copy.pick(n)
@@ -284,6 +297,37 @@ class Guard:
         self.vlim = self.xlim = None
         if start:
             self._start(*self._scan_copy(state.xs, state.vs, self.sx, self.sv, self.out))
+
+    def _snapshot_arrays(self):
+        if self.sx is None:
+            st = self.state
+            self.sx = st.work("guard.x", st.xs.shape)
+            self.sv = st.work("guard.v", st.xs.shape)
+        return self.sx, self.sv
+
+    def _bounds_if_safe(self, plan, c):
+        """Bounds ``(max|x|, max|v|)`` after ``c`` time-fused steps when they
+        provably stay finite and bounded, else None.  Independent particles
+        under gravity, drag and planes are linear and damped: ``|v|`` grows
+        by at most ``|g| dt`` a step below the drag limit ``k dt / m <= 2``
+        (``stable_dt``; restitution <= 1 and friction never add speed), and
+        ``|x|`` by at most ``|v| dt`` (twice that for the contact and friction
+        corrections).  From the last scan's maxima (``State.scan_max``, None
+        after x or v are set) such steps need neither snapshot nor scan."""
+        known = self.state.scan_max
+        if known is None or not self.dt <= stability.stable_dt(plan, self.method):
+            return None
+        xmax, vmax = known
+        g = plan.gravity
+        gmag = math.hypot(*(float(q) for q in g)) if g is not None else 0.0
+        if plan.planes is not None:
+            xmax = max(xmax, float(np.abs(plan.planes.pp).max()))
+        T = c * self.dt
+        vbound = vmax + gmag * T
+        xbound = xmax + 2.0 * vbound * T
+        if not max(vbound, xbound) < math.sqrt(float(np.finfo(plan.dtype).max)):
+            return None
+        return xbound, vbound
 
     def _start(self, xmax, vmax, bad):
         """The reference scale from the state at the call's start."""
@@ -339,10 +383,25 @@ class Guard:
         out0 = st.work("guard.out0", (ns, 3), np.float64)
         out1 = st.work("guard.out1", (ns, 3), np.float64)
         dt = self.dt
+        if self.vlim is None and st.scan_max is None:
+            # A read-only scan (no snapshot memory) to learn the maxima.
+            xmax, vmax, bad = self._scan(st.xs, st.vs, self.out)
+            st.scan_max = None if bad else (xmax, vmax)
+        bounds = self._bounds_if_safe(plan, c) if self.vlim is None else None
+        if bounds is not None:
+            # Cannot blow up: the plain fused kernel, no snapshot, no scan.
+            fused_steps(plan, st, dt, c, symplectic)
+            st.scan_max = bounds
+            self.steps += c
+            self.since = 0
+            st.t = t_end
+            return
+        sx, sv = self._snapshot_arrays()
         mx0, mv0, bad0, mx1, mv1, bad1 = kguard.fused_guarded.pick(n)(
-            st.xs, st.vs, self.sx, self.sv, plan.mass, plan.inv_mass, *plan.free_params(),
+            st.xs, st.vs, sx, sv, plan.mass, plan.inv_mass, *plan.free_params(),
             plan.v_rest(dt), plan.dtype.type(dt), c, symplectic, plan.drag is not None,
             self.SLICE, out0, out1)
+        st.scan_max = None if bad1 else (mx1, mv1)
         if self.vlim is None:
             if bad0:  # the start was bad: put it back before saying so
                 st.xs[...] = self.sx
@@ -380,6 +439,7 @@ class Guard:
                     f"{GROWTH:g} times the call's scale {self.xscale:.3g} m")
         st.xs[...] = self.sx
         st.vs[...] = self.sv
+        st.scan_max = None
         st.t, st.h = self.t_good, self.h_good
         adaptive = get(self.method).adaptive
         step_dt = None if adaptive else self.dt

@@ -184,6 +184,7 @@ class Scene:
     @x.setter
     def x(self, value):
         self._state.xs[...] = _checks.points(value, "x", self._dtype, n=self.n).T
+        self._state.scan_max = None
 
     @property
     def v(self):
@@ -194,6 +195,7 @@ class Scene:
     def v(self, value):
         v = _checks.points(value, "v", self._dtype, n=self.n)
         self._state.vs[...] = v.T
+        self._state.scan_max = None
 
     @property
     def f(self):

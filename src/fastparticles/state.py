@@ -27,6 +27,10 @@ class State:
         self.f = np.zeros((3, n), dtype)
         self.t = 0.0
         self.h = None
+        #: (max |x|, max |v|) of the last guard scan of a time-fused call, or
+        #: None; cleared whenever x or v are set, so that a fused call can
+        #: tell it cannot blow up (integrators.Guard.run_fused).
+        self.scan_max = None
         self._scratch = {}
 
     def scratch(self, name):
@@ -52,6 +56,7 @@ class State:
 
     def grow(self, x_new, v_new):
         """Append particles (rows of (k, 3) arrays); reallocates."""
+        self.scan_max = None
         self.xs = np.ascontiguousarray(np.concatenate([self.xs, x_new.T], axis=1))
         self.vs = np.ascontiguousarray(np.concatenate([self.vs, v_new.T], axis=1))
         self.f = np.zeros_like(self.xs)
