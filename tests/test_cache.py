@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 SCRIPT = r"""
-import io, json, contextlib
+import io, json, contextlib, warnings
 import numpy as np
 import numba
 import fastparticles as fp
@@ -24,6 +24,14 @@ for dtype in (np.float64, np.float32):                      # the time-fused pat
     s.add_particles(np.random.default_rng(0).random((100, 3)))
     s.add(fp.Gravity((0, 0, -9.81))); s.add(fp.Plane(point=(0, 0, 0), normal=(0, 0, 1)))
     s.step(1e-3, 5, method="euler")
+    # above the drag limit the fused path runs inside the guard's kernel
+    # (k dt / m = 3: it grows, but by far too little in one step to raise)
+    u = fp.Scene(dtype=dtype)
+    u.add_particles(np.random.default_rng(0).random((100, 3)))
+    u.add(fp.Drag(k=3.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u.step(1.0, 1, method="euler")
 
 hits, misses, used = 0, {}, []
 for mod in (collisions, energy, forces, fused, guard, linalg):
@@ -56,9 +64,9 @@ def test_second_process_compiles_nothing(tmp_path):
     second = run(tmp_path)
     assert second["misses"] == {}, f"compiled again: {second['misses']}"
     assert second["hits"] > 0
-    # the kernels of the demo (springs, one-pass update) and of the fused path
-    # (with the blow-up guard on, the fused path runs explicit_free inside
-    # guard.fused_guarded)
-    for name in ("derivative_springs_serial", "explicit_update_serial",
-                 "fused_guarded_serial", "scan_copy_serial", "kinetic"):
+    # the kernels of the demo (springs, one-pass update), of the fused path
+    # (a read-only scan, then explicit_free) and of the guarded fused path
+    # (explicit_free inside guard.fused_guarded)
+    for name in ("derivative_springs_serial", "explicit_update_serial", "explicit_free_serial",
+                 "scan_serial", "fused_guarded_serial", "scan_copy_serial", "kinetic"):
         assert name in second["used"], name
