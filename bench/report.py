@@ -62,7 +62,8 @@ def table(data):
 def summary(data):
     """The README's compact tables: M particle-steps/s and x NumPy (same
     scene, dtype and N, same run)."""
-    rows = [b["extra_info"] for b in data["benchmarks"] if "particle_steps_per_s" in b["extra_info"]]
+    rows = [b["extra_info"] for b in data["benchmarks"] if "particle_steps_per_s" in b["extra_info"]
+            and not _guard_row(b["extra_info"])]
 
     def rate(**kw):
         r = _find(rows, **kw)
@@ -104,6 +105,11 @@ def summary(data):
     return "\n".join(out)
 
 
+def _guard_row(info):
+    # bench/test_guard.py's rows measure the guard itself, not a scene's path
+    return "guard" in info or info.get("path") == "guard passes"
+
+
 def _find(rows, **kw):
     return [r for r in rows if all(r.get(k) == v for k, v in kw.items())]
 
@@ -111,14 +117,14 @@ def _find(rows, **kw):
 def goals(data):
     """The issue's benchmark goals, each with the measured value and
     whether it is met (None where the run did not measure it)."""
-    rows = [b["extra_info"] for b in data["benchmarks"]]
+    rows = [b["extra_info"] for b in data["benchmarks"] if not _guard_row(b["extra_info"])]
     out = []
     r = _find(rows, scene="rain", path="time-fused", method="euler", dtype="float64",
               particles=10**6)
     out.append(("rain 1e6 float64 forward Euler time-fused >= 2000 M particle-steps/s",
                 f"{r[0]['particle_steps_per_s'] / 1e6:,.0f} M/s" if r else "not run",
                 r[0]["particle_steps_per_s"] >= 2e9 if r else None))
-    fr = [x for x in rows if "fraction_of_bound" in x]
+    fr = [x for x in rows if "fraction_of_bound" in x and x.get("path") == "per-step"]
     if fr:
         worst = min(fr, key=lambda x: x["fraction_of_bound"])
         out.append(("per-step kernels >= 90% of the triad bound",
