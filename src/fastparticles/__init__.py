@@ -17,5 +17,5 @@ from .tracers import Tracers
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
-           "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods", "builders",
-           "__version__"]
+           "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods",
+           "builders", "__version__"]
