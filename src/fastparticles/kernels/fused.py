@@ -26,6 +26,34 @@ BLOCK = 512
 
 
 @jit
+def _euler_lane(X, Y, Z, VX, VY, VZ, i, vx, vy, vz, ax, ay, az, dt, symplectic):
+    """Particle i's explicit update from velocity (vx, vy, vz) and
+    acceleration a, written back and returned: forward Euler (x with the old
+    v) or symplectic Euler (x with the new v), the generic path's operations."""
+    if symplectic:
+        vx = vx + dt * ax
+        vy = vy + dt * ay
+        vz = vz + dt * az
+        x = X[i] + dt * vx
+        y = Y[i] + dt * vy
+        z = Z[i] + dt * vz
+    else:
+        x = X[i] + dt * vx
+        y = Y[i] + dt * vy
+        z = Z[i] + dt * vz
+        vx = vx + dt * ax
+        vy = vy + dt * ay
+        vz = vz + dt * az
+    X[i] = x
+    Y[i] = y
+    Z[i] = z
+    VX[i] = vx
+    VY[i] = vy
+    VZ[i] = vz
+    return x, y, z, vx, vy, vz
+
+
+@jit
 def _uniform(a):
     """Whether every value of the block equals the first (no early exit:
     the loop vectorises)."""
@@ -72,26 +100,8 @@ def _run_uniform(X, Y, Z, VX, VY, VZ, W, m, w, gx, gy, gz, k, pp, pn, kr, mu, v_
             ax = fx * w
             ay = fy * w
             az = fz * w
-            if symplectic:
-                vx = vx + dt * ax
-                vy = vy + dt * ay
-                vz = vz + dt * az
-                x = X[i] + dt * vx
-                y = Y[i] + dt * vy
-                z = Z[i] + dt * vz
-            else:
-                x = X[i] + dt * vx
-                y = Y[i] + dt * vy
-                z = Z[i] + dt * vz
-                vx = vx + dt * ax
-                vy = vy + dt * ay
-                vz = vz + dt * az
-            X[i] = x
-            Y[i] = y
-            Z[i] = z
-            VX[i] = vx
-            VY[i] = vy
-            VZ[i] = vz
+            x, y, z, vx, vy, vz = _euler_lane(X, Y, Z, VX, VY, VZ, i, vx, vy, vz, ax, ay, az,
+                                              dt, symplectic)
             if test:
                 # Contact unless d > 0, exactly as collide_one decides (a NaN
                 # d counts as contact there, so it does here).
@@ -126,26 +136,8 @@ def _run_general(X, Y, Z, VX, VY, VZ, M, W, gx, gy, gz, k, pp, pn, kr, mu, v_res
             ax = fx * w
             ay = fy * w
             az = fz * w
-            if symplectic:
-                vx = vx + dt * ax
-                vy = vy + dt * ay
-                vz = vz + dt * az
-                x = X[i] + dt * vx
-                y = Y[i] + dt * vy
-                z = Z[i] + dt * vz
-            else:
-                x = X[i] + dt * vx
-                y = Y[i] + dt * vy
-                z = Z[i] + dt * vz
-                vx = vx + dt * ax
-                vy = vy + dt * ay
-                vz = vz + dt * az
-            X[i] = x
-            Y[i] = y
-            Z[i] = z
-            VX[i] = vx
-            VY[i] = vy
-            VZ[i] = vz
+            x, y, z, vx, vy, vz = _euler_lane(X, Y, Z, VX, VY, VZ, i, vx, vy, vz, ax, ay, az,
+                                              dt, symplectic)
             if test:
                 d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
                 miss += (d > 0) | (w == 0)  # pinned particles never collide
@@ -272,29 +264,8 @@ def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
     count when ``test`` (see ``_run_uniform``)."""
     miss = 0
     for i in range(X.shape[0]):
-        vx = VX[i]
-        vy = VY[i]
-        vz = VZ[i]
-        if symplectic:
-            vx = vx + dt * AX[i]
-            vy = vy + dt * AY[i]
-            vz = vz + dt * AZ[i]
-            x = X[i] + dt * vx
-            y = Y[i] + dt * vy
-            z = Z[i] + dt * vz
-        else:
-            x = X[i] + dt * vx
-            y = Y[i] + dt * vy
-            z = Z[i] + dt * vz
-            vx = vx + dt * AX[i]
-            vy = vy + dt * AY[i]
-            vz = vz + dt * AZ[i]
-        X[i] = x
-        Y[i] = y
-        Z[i] = z
-        VX[i] = vx
-        VY[i] = vy
-        VZ[i] = vz
+        x, y, z, _, _, _ = _euler_lane(X, Y, Z, VX, VY, VZ, i, VX[i], VY[i], VZ[i],
+                                       AX[i], AY[i], AZ[i], dt, symplectic)
         if test:
             d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
             miss += (d > 0) | (inv_mass[i] == 0)
