@@ -42,6 +42,31 @@ def _combine(out, nb):
     return mx, mv, bad
 
 
+@jit
+def _scan_rows(X, Y, Z, VX, VY, VZ):
+    """:func:`scan` of one slice, as (N,) rows (range(0, n) over row views so
+    that LLVM vectorises, as in ``kernels.fused``)."""
+    mx = 0.0
+    mv = 0.0
+    bad = 0
+    for i in range(X.shape[0]):
+        ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
+        av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
+        # x * 0 is 0 for finite x and NaN for NaN or inf.
+        z = X[i] * 0 + Y[i] * 0 + Z[i] * 0 + VX[i] * 0 + VY[i] * 0 + VZ[i] * 0
+        bad += z != 0
+        # A NaN compares false, so NaNs drop out of the maxima.
+        mx = ax if ax > mx else mx
+        mv = av if av > mv else mv
+    return mx, mv, bad
+
+
+@jit
+def _copy_row(A, B):
+    for i in range(A.shape[0]):
+        B[i] = A[i]
+
+
 @twin
 def scan(xs, vs, out):
     """Scale and finiteness of the state.
@@ -75,18 +100,7 @@ def scan(xs, vs, out):
         VX = vs[0, lo:hi]
         VY = vs[1, lo:hi]
         VZ = vs[2, lo:hi]
-        mx = 0.0
-        mv = 0.0
-        bad = 0
-        for i in range(X.shape[0]):
-            ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
-            av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
-            # x * 0 is 0 for finite x and NaN for NaN or inf.
-            z = X[i] * 0 + Y[i] * 0 + Z[i] * 0 + VX[i] * 0 + VY[i] * 0 + VZ[i] * 0
-            bad += z != 0
-            # A NaN compares false, so NaNs drop out of the maxima.
-            mx = ax if ax > mx else mx
-            mv = av if av > mv else mv
+        mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
         out[b, 0] = mx
         out[b, 1] = mv
         out[b, 2] = bad
@@ -108,61 +122,18 @@ def scan_copy(xs, vs, sx, sv, out):
         VX = vs[0, lo:hi]
         VY = vs[1, lo:hi]
         VZ = vs[2, lo:hi]
-        SX = sx[0, lo:hi]
-        SY = sx[1, lo:hi]
-        SZ = sx[2, lo:hi]
-        SVX = sv[0, lo:hi]
-        SVY = sv[1, lo:hi]
-        SVZ = sv[2, lo:hi]
-        mx = 0.0
-        mv = 0.0
-        bad = 0
-        for i in range(X.shape[0]):
-            x = X[i]
-            y = Y[i]
-            zz = Z[i]
-            vx = VX[i]
-            vy = VY[i]
-            vz = VZ[i]
-            SX[i] = x
-            SY[i] = y
-            SZ[i] = zz
-            SVX[i] = vx
-            SVY[i] = vy
-            SVZ[i] = vz
-            ax = max(abs(x), abs(y), abs(zz))
-            av = max(abs(vx), abs(vy), abs(vz))
-            z = x * 0 + y * 0 + zz * 0 + vx * 0 + vy * 0 + vz * 0
-            bad += z != 0
-            mx = ax if ax > mx else mx
-            mv = av if av > mv else mv
+        # Copy, then scan the block while it is in L1.
+        _copy_row(X, sx[0, lo:hi])
+        _copy_row(Y, sx[1, lo:hi])
+        _copy_row(Z, sx[2, lo:hi])
+        _copy_row(VX, sv[0, lo:hi])
+        _copy_row(VY, sv[1, lo:hi])
+        _copy_row(VZ, sv[2, lo:hi])
+        mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
         out[b, 0] = mx
         out[b, 1] = mv
         out[b, 2] = bad
     return _combine(out, nb)
-
-
-@jit
-def _scan_rows(X, Y, Z, VX, VY, VZ):
-    """:func:`scan` of one slice, as (N,) rows (range(0, n) over row views so
-    that LLVM vectorises, as in ``kernels.fused``)."""
-    mx = 0.0
-    mv = 0.0
-    bad = 0
-    for i in range(X.shape[0]):
-        ax = max(abs(X[i]), abs(Y[i]), abs(Z[i]))
-        av = max(abs(VX[i]), abs(VY[i]), abs(VZ[i]))
-        z = X[i] * 0 + Y[i] * 0 + Z[i] * 0 + VX[i] * 0 + VY[i] * 0 + VZ[i] * 0
-        bad += z != 0
-        mx = ax if ax > mx else mx
-        mv = av if av > mv else mv
-    return mx, mv, bad
-
-
-@jit
-def _copy_row(A, B):
-    for i in range(A.shape[0]):
-        B[i] = A[i]
 
 
 _free_serial = _free.serial
