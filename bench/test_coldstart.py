@@ -25,45 +25,7 @@ import time
 
 import pytest
 
-CHILD = r"""
-import sys, time
-t0 = float(sys.argv[1])
-import fastparticles as fp
-from fastparticles.demo import DEMO_RUN, demo_scene
-t1 = time.time()
-s = demo_scene()
-t2 = time.time()
-s.step(DEMO_RUN["dt"], n=1, method=DEMO_RUN["method"])
-t3 = time.time()
-print(t1 - t0, t2 - t0, t3 - t0)
-"""
-
-FLOOR = r"""
-import sys, time
-t0 = float(sys.argv[1])
-import numba, numpy as np
-t1 = time.time()
-@numba.njit(cache=True)
-def first(a):
-    return a[0] + 1.0
-first(np.zeros(1))
-t2 = time.time()
-print(t1 - t0, t2 - t0)
-"""
-
-
-def _env(cache_dir):
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
-    return env
-
-
-def _start(script, cache_dir):
-    env = _env(cache_dir)
-    t0 = time.time()
-    out = subprocess.run([sys.executable, "-c", script, repr(t0)], env=env, check=True,
-                         capture_output=True, text=True).stdout
-    return [float(v) for v in out.split()]
+from .coldstart import CHILD, FLOOR, _env, _start  # noqa: F401
 
 
 def _floor(tmp_path, rounds):
@@ -101,3 +63,4 @@ def test_cold_start(benchmark, tmp_path):
         floor_first_cached_call_best_s=min(floor_call),
         over_floor_s=min(first_step) - min(floor_call),
         goal_first_step_s=0.5, load_1min=os.getloadavg()[0])
+
