@@ -6,7 +6,8 @@ For each size N, the best of many calls of the serial and the parallel copy
 of the per-step kernels (one rain step of the fused kernel, one explicit
 update, the one-pass springs derivative, a simple per-particle pass) is
 timed, and the smallest N from which parallel wins for every kernel is
-printed.  ``_jit.PARALLEL_MIN`` is set from this.  Run it on a quiet
+printed.  ``_jit.PARALLEL_MIN`` and the kernels' own ``twin(parallel_min=...)`` are
+set from this.  Run it on a quiet
 machine: a busy second core makes the parallel copy look slow.
 """
 

@@ -67,6 +67,6 @@ def test_second_process_compiles_nothing(tmp_path):
     # the kernels of the demo (springs, one-pass update), of the fused path
     # (a read-only scan, then explicit_free) and of the guarded fused path
     # (explicit_free inside guard.fused_guarded)
-    for name in ("derivative_springs_serial", "explicit_update_serial", "explicit_free_serial",
+    for name in ("derivative_springs_parallel", "explicit_update_serial", "explicit_free_serial",
                  "scan_serial", "fused_guarded_serial", "scan_copy_serial", "kinetic"):
         assert name in second["used"], name

@@ -31,7 +31,7 @@ def scenes():
     r.add(fp.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.5, friction=0.2))
     return s, r
 
-_jit.PARALLEL_MIN = 10**12        # the serial copies: same source, same typing
+_jit.FORCE = "serial"             # the serial copies: same source, same typing
 for s in scenes():
     for m in fp.methods():
         try:

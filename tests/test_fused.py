@@ -61,7 +61,7 @@ def generic(scene, method, dt, n):
 
 @pytest.fixture(params=["serial", "parallel"])
 def kernels(request, monkeypatch):
-    monkeypatch.setattr(_jit, "PARALLEL_MIN", 0 if request.param == "parallel" else 10**12)
+    monkeypatch.setattr(_jit, "FORCE", request.param)
     return request.param
 
 

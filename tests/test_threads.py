@@ -17,7 +17,7 @@ import numpy as np
 import numba
 import fastparticles as fp
 from fastparticles import _jit, builders
-_jit.PARALLEL_MIN = 0              # parallel kernels even for these small scenes
+_jit.FORCE = "parallel"            # parallel kernels even for these small scenes
 assert numba.get_num_threads() == int(sys.argv[1])
 from fastparticles.kernels import forces as kf, fused as kfu
 assert kf.derivative_springs.pick(1) is kf.derivative_springs.parallel

@@ -36,9 +36,14 @@ import numba  # noqa: E402
 #: and generic paths would stop agreeing bit for bit.
 OPTIONS = dict(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 
-#: Particle count from which the parallel variant of a kernel is launched.
-#: Below it, thread start-up costs more than the work (see bench/).
+#: Particle count from which the parallel variant of a kernel is launched,
+#: unless the kernel sets its own (``twin(parallel_min=...)``).  Below it,
+#: thread start-up costs more than the work: ``python -m bench.threshold``
+#: measures each kernel's crossover.
 PARALLEL_MIN = 20_000
+
+#: Tests set this to "serial" or "parallel" to force one copy everywhere.
+FORCE = None
 
 
 def jit(fn):
@@ -66,8 +71,9 @@ class Twin:
     small).  Only loops that write their own index may use ``prange``.
     """
 
-    def __init__(self, fn, cache=True):
+    def __init__(self, fn, cache=True, parallel_min=None):
         opts = dict(OPTIONS, cache=cache)
+        self.parallel_min = parallel_min
         self.py_func = fn
         self.serial = numba.njit(**opts)(_clone(fn, "_serial"))
         self.parallel = numba.njit(parallel=True, **opts)(_clone(fn, "_parallel"))
@@ -75,7 +81,10 @@ class Twin:
         self.__name__ = fn.__name__
 
     def pick(self, n):
-        return self.parallel if n >= PARALLEL_MIN else self.serial
+        if FORCE is not None:
+            return self.parallel if FORCE == "parallel" else self.serial
+        limit = PARALLEL_MIN if self.parallel_min is None else self.parallel_min
+        return self.parallel if n >= limit else self.serial
 
     def __call__(self, *args):
         return self.serial(*args)
@@ -85,15 +94,17 @@ class Twin:
         return (self.serial, self.parallel)
 
 
-def twin(fn=None, *, cache=True):
+def twin(fn=None, *, cache=True, parallel_min=None):
     """Decorator: compile ``fn`` as a :class:`Twin` (serial + parallel).
 
     ``cache=False`` is for kernels that take a user's function as an argument:
     their type differs in every process, so a disk cache would only grow.
+    ``parallel_min``: this kernel's measured crossover (default
+    :data:`PARALLEL_MIN`).
     """
     if fn is None:
-        return lambda f: Twin(f, cache=cache)
-    return Twin(fn, cache=cache)
+        return lambda f: Twin(f, cache=cache, parallel_min=parallel_min)
+    return Twin(fn, cache=cache, parallel_min=parallel_min)
 
 
 prange = numba.prange

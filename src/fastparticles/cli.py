@@ -261,7 +261,8 @@ def _info(args):
         except md.PackageNotFoundError:
             extras.append(f"{dist} (not installed)")
     print("optional " + ", ".join(extras))
-    print(f"threads {numba.get_num_threads()} (serial kernels below {PARALLEL_MIN} particles)")
+    print(f"threads {numba.get_num_threads()} (serial kernels below {PARALLEL_MIN} particles, "
+          "or each kernel's own measured size)")
     axpy.parallel(1.0, np.zeros(1), np.zeros(1))  # the layer is chosen at the first launch
     print(f"threading layer {numba.threading_layer()} (requested: "
           f"{numba.config.THREADING_LAYER})")

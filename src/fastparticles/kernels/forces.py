@@ -110,7 +110,7 @@ def accel(f, inv_mass, a):
         a[2, i] = f[2, i] * w
 
 
-@twin
+@twin(parallel_min=2_000)  # bench.threshold: parallel wins from 1e3 (2x at 5e3)
 def derivative_springs(xs, vs, mass, inv_mass, gx, gy, gz, k, drag, ptr, other, rest, cls,
                        ks_t, kd_t, f, a):
     """The whole derivative of a scene with springs, in one pass per particle.

@@ -173,7 +173,7 @@ def _collide_block(X, Y, Z, VX, VY, VZ, inv_mass, px, py, pz, nx, ny, nz, kr, mu
             VZ[i] = vz
 
 
-@twin
+@twin(parallel_min=50_000)  # bench.threshold: serial is as fast up to 2e4 (L1/L2-bound)
 def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu,
                   v_rest, dt, n_steps, symplectic, drag):
     """Advance every particle ``n_steps`` steps of size ``dt``, in place.
@@ -272,7 +272,7 @@ def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
     return X.shape[0] - miss if test else 0
 
 
-@twin
+@twin(parallel_min=5_000)  # bench.threshold: parallel wins from 2e3
 def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, pp, pn, kr, mu, v_rest, dt,
                     symplectic):
     """One explicit step from the acceleration ``AX, AY, AZ`` (N,) [m/s^2]
