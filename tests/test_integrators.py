@@ -222,7 +222,7 @@ def test_error_norm_matches_numpy():
     rng = np.random.default_rng(1)
     y0, y1, k = rng.normal(size=40), rng.normal(size=40), rng.normal(size=(7, 40))
     e = naive.DP_B5 - naive.DP_B4
-    got = krk.error_norm(y0, y1, k, e, 0.1, 1e-3, 1e-6)
+    got = krk.error_norm(y0, y1, k, e, 0.1, 1e-3, 1e-6, np.empty(krk.BLOCK))
     est = 0.1 * (e @ k)
     ref = np.sqrt(np.mean((est / (1e-6 + 1e-3 * np.maximum(abs(y0), abs(y1)))) ** 2))
     assert got == pytest.approx(ref, rel=1e-13)

@@ -677,6 +677,7 @@ class DormandPrince(ExplicitRK):
         y1f = _flat(y1)
         combine = krk.combine.pick(system.n)
         err_norm = krk.error_norm
+        est = state.work("rk45.est", (min(w.y0f.shape[0], krk.BLOCK),), np.float64)
         ty = system.dtype.type
         accepted = rejected = nfev = 0
         system.before_step(state)
@@ -708,7 +709,7 @@ class DormandPrince(ExplicitRK):
                     combine(w.y0f, hh, w.kf, A[i], i, y1f if i == 6 else w.yf)
                     system.rhs(t + c[i] * h, y1 if i == 6 else w.y, w.k[i])
                 nfev += 6
-                err = err_norm(w.y0f, y1f, w.kf, E, h, rtol, atol)
+                err = err_norm(w.y0f, y1f, w.kf, E, h, rtol, atol, est)
                 if err <= 1.0:
                     break
                 rejected += 1

@@ -48,16 +48,17 @@ def combine(y0, h, k, coef, nk, out):
 
 
 @jit
-def error_norm(y0, y1, k, e, h, rtol, atol):
+def error_norm(y0, y1, k, e, h, rtol, atol, est):
     """Hairer's RMS error norm of the embedded estimate ``h sum_j e_j k_j``:
     ``sqrt(mean((est / (atol + rtol max(|y0|, |y1|)))^2))``, in float64.
 
-    A non-finite estimate gives ``inf`` (the step is rejected)."""
+    A non-finite estimate gives ``inf`` (the step is rejected).
+    ``est``: float64 work array of at least ``min(L, BLOCK)`` values.
+    """
     n = y0.shape[0]
     if n == 0:
         return 0.0
     s = 0.0
-    est = np.empty(min(n, BLOCK))
     # Per block: the estimate with the stage loop outside (vectorised), then
     # the sum of squares in element order, serially (a fixed order).
     for lo in range(0, n, BLOCK):
