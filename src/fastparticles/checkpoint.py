@@ -134,8 +134,9 @@ def load(cls, path, fields=None):
                                 data["plane_kr"], data["plane_mu"]):
             plane = Plane(point=p, normal=n, restitution=float(kr), friction=float(mu))
             if np.allclose(plane.normal, n, rtol=0, atol=1e-12):
-                plane.normal = np.array(n, np.float64)  # the stored unit normal, bit for bit
-                plane.normal.setflags(write=False)
+                normal = np.array(n, np.float64)  # the stored unit normal, bit for bit
+                normal.setflags(write=False)
+                object.__setattr__(plane, "normal", normal)  # Plane is immutable once made
             scene.add(plane)
         for i, ref in enumerate(data["fields"]):
             scene.add(ForceField(_resolve_field(str(ref), given, i)))

@@ -18,11 +18,15 @@ class Model:
         ``1 / mass`` [1/kg], 0 for pinned particles.
     pinned : ndarray of bool, shape (N,)
         True where a particle is pinned.
+    items : list
+        Every force and plane object added, in the order added (what
+        ``Scene.forces``, ``Scene.planes`` and ``Scene.remove`` work from).
     gravity, drag, fields, planes : list
-        The force and plane objects added, in order.
+        The force and plane objects added, by kind, in order.
     springs : list of tuple
         One ``(pairs (M, 2) int64, ks, kd, rest)`` per spring set, arrays of
-        shape (M,) in float64, ``rest`` resolved to lengths [m].
+        shape (M,) in float64, ``rest`` resolved to lengths [m]; in the order
+        of the Springs objects in ``items``.
     """
 
     def __init__(self, dtype):
@@ -30,6 +34,7 @@ class Model:
         self.mass = np.zeros(0, dtype)
         self.inv_mass = np.zeros(0, dtype)
         self.pinned = np.zeros(0, bool)
+        self.items = []
         self.gravity = []
         self.drag = []
         self.springs = []

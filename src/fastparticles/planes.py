@@ -1,13 +1,19 @@
-"""Collision planes: validated parameters, no loops."""
+"""Collision planes: validated parameters, no loops.
+
+A plane is immutable once made, like the force objects (see
+``fastparticles.forces``): to change one in a scene, ``scene.remove(old)``
+and ``scene.add(old.replace(...))``.
+"""
 
 import numpy as np
 
 from . import _checks
+from .forces import _frozen, _Immutable
 
 __all__ = ["Plane"]
 
 
-class Plane:
+class Plane(_Immutable):
     """An infinite plane that particles collide with from its normal side.
 
     Parameters
@@ -23,7 +29,16 @@ class Plane:
     friction : float
         Coulomb friction coefficient ``mu >= 0``: the tangential velocity is
         shortened by ``mu`` times the normal impulse, never reversed.
+
+    Notes
+    -----
+    Immutable once made: assigning an attribute raises ``AttributeError``;
+    ``point`` and ``normal`` are read-only copies.  ``replace`` starts from
+    the normal as passed, so an unchanged normal keeps its bits.
     """
+
+    __slots__ = ("point", "normal", "restitution", "friction", "_normal_arg")
+    _FIELDS = ("point", "normal", "restitution", "friction")
 
     def __init__(self, point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0),
                  restitution=0.5, friction=0.0):
@@ -33,13 +48,17 @@ class Plane:
         if scale == 0.0:
             raise ValueError("Plane.normal: must be a non-zero vector (it is normalised), "
                              "got (0, 0, 0)")
+        given = _frozen(n)
         n = n / scale  # scaled first so the length cannot overflow or underflow
-        self.point = p
-        self.normal = n / np.sqrt(np.dot(n, n))
-        self.restitution = _checks.scalar(restitution, "Plane.restitution", low=0.0, high=1.0)
-        self.friction = _checks.scalar(friction, "Plane.friction", low=0.0)
-        self.point.setflags(write=False)
-        self.normal.setflags(write=False)
+        self._set(
+            point=_frozen(p),
+            normal=_frozen(n / np.sqrt(np.dot(n, n))),
+            restitution=_checks.scalar(restitution, "Plane.restitution", low=0.0, high=1.0),
+            friction=_checks.scalar(friction, "Plane.friction", low=0.0),
+            _normal_arg=given)
+
+    def _args(self):
+        return {**super()._args(), "normal": self._normal_arg}
 
     def __repr__(self):
         return (f"Plane(point={tuple(float(c) for c in self.point)}, "

@@ -86,8 +86,22 @@ class Scene:
         return np.arange(n0, n0 + k, dtype=np.int64)
 
     def add(self, item):
-        """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it."""
+        """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it.
+
+        Force and plane objects are immutable, so one object may be added to
+        several scenes, but only once to each (``ValueError``): add a second
+        object, ``item.replace()``, to count a force twice.  Springs made
+        with ``rest=None`` take their rest lengths from the positions at the
+        moment they are added.
+        """
         model = self._model
+        if not isinstance(item, _ADDABLE):
+            names = ", ".join(c.__name__ for c in _ADDABLE)
+            raise TypeError(f"add: expected one of {names}, got {type(item).__name__}")
+        if any(it is item for it in model.items):
+            raise ValueError(f"add: {item!r} is already in the scene (each object is added "
+                             "once, so that remove(item) is unambiguous); to add it twice, "
+                             "add a copy: scene.add(item.replace())")
         self._check_fits(item)
         if isinstance(item, Gravity):
             model.gravity.append(item)
@@ -98,13 +112,66 @@ class Scene:
         elif isinstance(item, ForceField):
             self._probe_field(item)
             model.fields.append(item)
-        elif isinstance(item, Plane):
-            model.planes.append(item)
         else:
-            names = ", ".join(c.__name__ for c in _ADDABLE)
-            raise TypeError(f"add: expected one of {names}, got {type(item).__name__}")
+            model.planes.append(item)
+        model.items.append(item)
         self._changed()
         return item
+
+    def remove(self, item):
+        """Remove a force or plane added earlier; returns it.
+
+        Parameters
+        ----------
+        item : Gravity, Drag, Springs, ForceField or Plane
+            That very object (found by identity, not by equal parameters).
+
+        Raises
+        ------
+        ValueError
+            If ``item`` is not in the scene (never added, or removed already);
+            nothing changes.
+
+        Notes
+        -----
+        Removing Springs drops those springs.  Adding an object back puts it
+        last, as any add does: the scene then runs exactly as a fresh scene
+        with the same objects added in that order (Springs with
+        ``rest=None`` take their rest lengths again from the current
+        positions).
+        """
+        model = self._model
+        if not isinstance(item, _ADDABLE):
+            names = ", ".join(c.__name__ for c in _ADDABLE)
+            raise TypeError(f"remove: expected one of {names}, got {type(item).__name__}")
+        where = next((i for i, it in enumerate(model.items) if it is item), None)
+        if where is None:
+            raise ValueError(f"remove: {item!r} is not in this scene (never added, or removed "
+                             "already; an equal object is not the same one); scene.forces "
+                             "and scene.planes list what is")
+        if isinstance(item, Springs):
+            # model.springs holds the bound sets in the order of the Springs items.
+            del model.springs[sum(isinstance(it, Springs) for it in model.items[:where])]
+        else:
+            kind = (model.gravity if isinstance(item, Gravity) else
+                    model.drag if isinstance(item, Drag) else
+                    model.fields if isinstance(item, ForceField) else model.planes)
+            del kind[next(i for i, it in enumerate(kind) if it is item)]
+        del model.items[where]
+        self._changed()
+        return item
+
+    @property
+    def forces(self):
+        """The force objects in the scene (Gravity, Drag, Springs,
+        ForceField), in the order added; a tuple (change it with
+        :meth:`add` and :meth:`remove`)."""
+        return tuple(it for it in self._model.items if not isinstance(it, Plane))
+
+    @property
+    def planes(self):
+        """The Plane objects in the scene, in the order added; a tuple."""
+        return tuple(it for it in self._model.items if isinstance(it, Plane))
 
     _PARAMS = {Gravity: ("g",), Drag: ("k",), Springs: ("ks", "kd", "rest"),
                Plane: ("point", "restitution", "friction")}
@@ -417,5 +484,5 @@ class Scene:
     def __repr__(self):
         m = self._model
         return (f"Scene({self.n} particles, {self._dtype.name}, t={self.t:g}, "
-                f"{len(m.gravity) + len(m.drag) + len(m.springs) + len(m.fields)} forces, "
-                f"{len(m.planes)} planes, {int(m.pinned.sum())} pinned)")
+                f"{len(self.forces)} forces, {len(self.planes)} planes, "
+                f"{int(m.pinned.sum())} pinned)")
