@@ -67,6 +67,13 @@ class _Immutable:
         ----------
         **changes
             Constructor parameters to change; the others keep their values.
+
+        Returns
+        -------
+        object
+            A new object of the same class; ``replace()`` with no changes
+            gives an equal copy (another object, so it can be added to a
+            scene that holds this one).
         """
         cls = type(self).__name__
         for name in changes:

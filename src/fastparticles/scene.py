@@ -126,6 +126,11 @@ class Scene:
         item : Gravity, Drag, Springs, ForceField or Plane
             That very object (found by identity, not by equal parameters).
 
+        Returns
+        -------
+        item
+            The object removed, unchanged (it can be added again).
+
         Raises
         ------
         ValueError
