@@ -54,7 +54,7 @@ def test_resume_is_bit_exact(method, make, tmp_path):
     a.run(0.1, method=method, **run_kwargs(method))
     path = a.save(tmp_path / "ck.npz")
     a.run(0.2, method=method, **run_kwargs(method))
-    b = fp.Scene.load(path)
+    b = fp.Scene.load(path, fields=[breeze])
     b.run(0.2, method=method, **run_kwargs(method))
     assert a.t == b.t
     np.testing.assert_array_equal(a.x, b.x)
@@ -66,7 +66,7 @@ def test_resume_is_bit_exact(method, make, tmp_path):
 def test_round_trip_keeps_everything(dtype, tmp_path):
     a = rich_scene(dtype)
     a.step(1e-3, n=5, method="symplectic_euler")
-    b = fp.Scene.load(a.save(tmp_path / "s.npz"))
+    b = fp.Scene.load(a.save(tmp_path / "s.npz"), fields={0: breeze})
     assert b.dtype == a.dtype and b.t == a.t and b.n == a.n
     for name in ("x", "v", "mass", "inv_mass", "pinned"):
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name

@@ -397,8 +397,26 @@ class Scene:
     def save(self, path):
         """Write an exact checkpoint (one ``.npz`` file), atomically.
 
-        Force fields are stored by ``module:qualname`` and re-imported on
-        load.
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write; must end in ``.npz`` (a name without a suffix
+            gets ``.npz`` appended, any other suffix is a ``ValueError``).
+            Its directory must exist.
+
+        Returns
+        -------
+        str
+            The path written (with the ``.npz`` that was appended, if any).
+
+        Notes
+        -----
+        The data go to a temporary file in the same directory, are flushed
+        to disk and renamed over ``path``: on any failure (full disk, ...)
+        the temporary file is removed, a checkpoint already at ``path`` is
+        left intact and the ``OSError`` names ``path``.  Force fields are
+        stored by ``module:qualname`` only, as a name to match on load:
+        :meth:`load` never imports them, so pass them back with ``fields=``.
         """
         from . import checkpoint
 
@@ -407,9 +425,32 @@ class Scene:
     @classmethod
     def load(cls, path, fields=None):
         """A scene from a checkpoint; resuming it gives the same bits as the
-        uninterrupted run.  ``fields`` maps a force field's index or
-        ``module:qualname`` to the function, for fields that cannot be
-        re-imported."""
+        uninterrupted run.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A file written by :meth:`save`.  It is treated as untrusted:
+            nothing named in it is imported or called, only the known
+            members are read (sizes checked first), and every value is
+            checked like input to the public API.
+        fields : dict, list or numba dispatcher, optional
+            The functions of the checkpoint's force fields, handed back:
+            a dict keyed by the field's index (0, 1, ...) or by its stored
+            ``'module:qualname'``, or a list of ``@numba.njit`` functions
+            matched by their own ``module:qualname``.  A dict key that names
+            no stored field is a ``ValueError``; extra functions in a list
+            are ignored.
+
+        Raises
+        ------
+        ValueError
+            The file is not a valid checkpoint (the message names the file
+            and the field), or a stored force field was not passed back (the
+            message says how to pass it).
+        OSError
+            The file cannot be opened (missing, permissions).
+        """
         from . import checkpoint
 
         return checkpoint.load(cls, path, fields=fields)
