@@ -71,7 +71,8 @@ def test_load_never_imports_a_module_named_in_the_file(tmp_path, monkeypatch):
     name = "fp_ck_trap_" + uuid.uuid4().hex[:8]
     marker = tmp_path / "imported.txt"
     (tmp_path / f"{name}.py").write_text(
-        f"open({str(marker)!r}, 'w').write('ran')\n"
+        f"with open({str(marker)!r}, 'w') as fh:\n"
+        "    fh.write('ran')\n"
         "import numba\n"
         "@numba.njit\n"
         "def boom(x, v, t):\n"
@@ -353,8 +354,11 @@ def _valid(scene, ref):
     assert np.all(scene.mass > 0)
     expect = np.where(np.isin(np.arange(scene.n), scene.pinned), 0, 1 / scene.mass)
     np.testing.assert_array_equal(scene.inv_mass, expect.astype(scene.dtype))
-    scene.step(1e-3, n=2, method="symplectic_euler")  # a usable scene
-    assert np.all(np.isfinite(scene.x))
+    try:  # a usable scene: it steps, or refuses a blow-up the documented way
+        scene.step(1e-3, n=2, method="symplectic_euler")
+    except fp.InstabilityError:
+        pass  # e.g. a spoilt x of 1e300: finite, valid, and overflowing
+    assert np.all(np.isfinite(scene.x)) and np.all(np.isfinite(scene.v))
 
 
 def test_byte_flips_and_truncations_fuzz(good, tmp_path):
@@ -384,9 +388,45 @@ def test_byte_flips_and_truncations_fuzz(good, tmp_path):
         try:
             scene = fp.Scene.load(path)
         except ValueError as exc:
-            assert str(path) in str(exc)
+            msg = str(exc)
+            assert str(path) in msg, msg
+            assert ("checkpoint field '" in msg or "zip directory" in msg
+                    or "not a fastparticles checkpoint" in msg), msg
             outcomes["error"] += 1
         else:
             _valid(scene, ref)
             outcomes["loaded"] += 1
     assert outcomes["error"] > 0 and outcomes["loaded"] > 0, outcomes
+
+
+def test_spoilt_members_with_valid_crc_fuzz(good, tmp_path):
+    # Random bytes written into one member and the archive rebuilt, so the
+    # CRC is right and the .npy header and values reach the checks.
+    ref = fp.Scene.load(good)
+    with zipfile.ZipFile(good) as zf:
+        body = {info.filename: zf.read(info) for info in zf.infolist()}
+    names = sorted(body)
+    rng = np.random.default_rng(77)
+    path = tmp_path / "spoilt.npz"
+    loaded = errors = 0
+    for _ in range(300):
+        spoilt = dict(body)
+        name = names[int(rng.integers(len(names)))]
+        b = bytearray(spoilt[name])
+        for at in rng.integers(0, len(b), size=rng.integers(1, 4)):
+            b[at] = int(rng.integers(0, 256))
+        spoilt[name] = bytes(b)
+        with zipfile.ZipFile(path, "w") as zf:
+            for member, data in spoilt.items():
+                zf.writestr(member, data)
+        try:
+            scene = fp.Scene.load(path)
+        except ValueError as exc:
+            msg = str(exc)
+            assert str(path) in msg and ("checkpoint field '" in msg
+                                         or "not a fastparticles checkpoint" in msg), msg
+            errors += 1
+        else:
+            _valid(scene, ref)
+            loaded += 1
+    assert errors > 0 and loaded > 0

@@ -212,6 +212,15 @@ class _Archive:
         return _Bad(f"{self.path}: checkpoint field {name!r} {reason}")
 
     def read(self, name):
+        try:
+            return self._read(name)
+        except _Bad:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure to parse untrusted bytes
+            raise self.bad(name, f"cannot be read ({type(exc).__name__}: {exc}); the file "
+                           "may be truncated or corrupted") from None
+
+    def _read(self, name):
         kind, template = _MEMBERS[name]
         try:
             info = self.zf.getinfo(name + ".npy")
@@ -219,16 +228,16 @@ class _Archive:
             if name == "format":
                 raise _Bad(f"{self.path}: not a fastparticles checkpoint (no {FORMAT!r} "
                            "'format' field)") from None
-            raise self.bad(name, "missing; the file may be truncated or not written by "
-                       "fastparticles.Scene.save") from None
+            raise self.bad(name, "is missing; the file may be truncated or not written "
+                           "by fastparticles.Scene.save") from None
         if info.flag_bits & 0x1:
-            raise self.bad(name, "encrypted members are not part of the format")
+            raise self.bad(name, "is encrypted; that is not part of the format")
         if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
-            raise self.bad(name, "stored compressed or with inconsistent sizes; Scene.save "
-                       "stores members uncompressed")
+            raise self.bad(name, "is stored compressed or with inconsistent sizes; "
+                           "Scene.save stores members uncompressed")
         if info.file_size > self.size:
-            raise self.bad(name, f"declares {info.file_size} bytes, more than the whole file "
-                       f"({self.size} bytes)")
+            raise self.bad(name, f"declares {info.file_size} bytes, more than the whole "
+                           f"file ({self.size} bytes)")
         with self.zf.open(info) as fh:
             version = npy_format.read_magic(fh)
             if version == (1, 0):
@@ -236,15 +245,16 @@ class _Archive:
             elif version == (2, 0):
                 shape, fortran, dt = npy_format.read_array_header_2_0(fh)
             else:
-                raise self.bad(name, f".npy format version {version} is not one Scene.save writes")
+                raise self.bad(name, f"has .npy format version {version}, not one Scene.save "
+                               "writes")
             if not _dtype_ok(dt, kind, self.scene_dtype):
                 want = (self.scene_dtype.name if kind == "scene" else _KIND_TEXT[kind])
                 raise self.bad(name, f"has dtype {dt}, expected {want}")
             self._check_shape(name, shape, template)
             nbytes = math.prod(shape) * dt.itemsize
             if info.file_size != fh.tell() + nbytes:
-                raise self.bad(name, f"declares {info.file_size} bytes in the archive, but its "
-                           f"header implies {fh.tell() + nbytes} (shape {shape}, {dt})")
+                raise self.bad(name, f"declares {info.file_size} bytes in the archive, but "
+                               f"its header implies {fh.tell() + nbytes} (shape {shape}, {dt})")
             raw = fh.read(nbytes)  # to the member's end, so the CRC is checked
             if len(raw) != nbytes or fh.read(1):
                 raise self.bad(name, "is shorter or longer than its header says (truncated?)")
@@ -263,7 +273,7 @@ class _Archive:
                 have = self.dims.setdefault(want, (got, name))
                 if have[0] != got:
                     raise self.bad(name, f"has shape {shape}, which disagrees with "
-                               f"{have[1]!r} ({have[0]} along that axis)")
+                                   f"{have[1]!r} ({have[0]} along that axis)")
             elif got != want:
                 raise self.bad(name, f"has shape {shape}, expected {self._describe(template)}")
 
@@ -291,9 +301,9 @@ def _read_members(path):
         except _Bad as exc:
             raise ValueError(str(exc)) from None
         except Exception as exc:  # noqa: BLE001 - any failure to parse untrusted bytes
-            raise ValueError(f"{path}: not a readable fastparticles checkpoint "
-                             f"({type(exc).__name__}: {exc}); it may be truncated, corrupted "
-                             "or another kind of file") from None
+            raise ValueError(f"{path}: not a readable fastparticles checkpoint: the zip "
+                             f"directory cannot be read ({type(exc).__name__}: {exc}); it may "
+                             "be truncated, corrupted or another kind of file") from None
     return data
 
 
