@@ -2,6 +2,7 @@
 atomic writes, clear errors for truncated or foreign files."""
 
 import os
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -95,7 +96,7 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
 def test_truncated_and_foreign_files(tmp_path):
     a = free_scene()
     path = a.save(tmp_path / "ck.npz")
-    data = open(path, "rb").read()
+    data = Path(path).read_bytes()
     cut = tmp_path / "cut.npz"
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(ValueError, match="truncated"):

@@ -137,3 +137,19 @@ def test_save_overwrites_its_own_checkpoint(tmp_path):
     b = fp.Scene.load(path)
     assert b.t == a.t and b.x.tobytes() == a.x.tobytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz"]
+
+
+def test_unwritable_directory_names_the_users_path(tmp_path, monkeypatch):
+    # As root a chmod'ed directory is still writable: inject the refusal.
+    import tempfile
+
+    def refuse(*args, dir=None, **kwargs):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES),
+                              os.path.join(dir, ".tmp-abcdefgh.npz"))
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    target = tmp_path / "ck.npz"
+    with pytest.raises(PermissionError) as e:
+        scene().save(target)
+    assert str(target) in str(e.value) and ".tmp-" not in str(e.value)
+    assert list(tmp_path.iterdir()) == []

@@ -9,6 +9,7 @@ import sys
 import threading
 import uuid
 import zipfile
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -234,7 +235,7 @@ def test_pickled_member_refused_without_unpickling(good, tmp_path, monkeypatch):
 
 
 def test_unsupported_compression_flag_is_a_value_error(good, tmp_path):
-    raw = bytearray(open(good, "rb").read())
+    raw = bytearray(Path(good).read_bytes())
     at = raw.index(b"PK\x01\x02")  # first central directory entry
     raw[at + 10: at + 12] = struct.pack("<H", 99)  # compression method 99
     bad = tmp_path / "method.npz"
@@ -363,7 +364,7 @@ def _valid(scene, ref):
 
 def test_byte_flips_and_truncations_fuzz(good, tmp_path):
     ref = fp.Scene.load(good)
-    raw = open(good, "rb").read()
+    raw = Path(good).read_bytes()
     rng = np.random.default_rng(2024)
     path = tmp_path / "fuzz.npz"
     outcomes = {"error": 0, "loaded": 0}
