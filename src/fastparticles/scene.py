@@ -448,8 +448,12 @@ class Scene:
             The file is not a valid checkpoint (the message names the file
             and the field), or a stored force field was not passed back (the
             message says how to pass it).
+        TypeError
+            ``fields`` is not a dict, list or ``@numba.njit`` function.
         OSError
             The file cannot be opened (missing, permissions).
+
+        See ``docs/checkpoints.md`` for what loading guarantees.
         """
         from . import checkpoint
 
