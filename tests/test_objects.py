@@ -333,3 +333,18 @@ def test_remove_rest_none_springs_rebinds_on_add():
     now = np.linalg.norm(xs[:, [0, 1]] - xs[:, [1, 2]], axis=0)
     assert not np.allclose(now, np.linalg.norm(np.subtract(X0[:2], X0[1:3]), axis=1))
     np.testing.assert_array_equal(s.plan().springs.rest, now)
+
+
+@pytest.mark.parametrize("name", ["mass", "inv_mass"])
+def test_mass_views_cannot_be_reopened(name):
+    # A read-only view of a writeable array can be made writeable again; the
+    # scene's views must not, or mass and 1/mass could drift apart.
+    s = fp.Scene()
+    s.add_particles(np.zeros((3, 3)), mass=[1.5, 2.5, 3.5])
+    view = getattr(s, name)
+    with pytest.raises(ValueError):
+        view.setflags(write=True)
+    with pytest.raises(ValueError):
+        view[0] = 7.0
+    np.testing.assert_array_equal(s.mass, [1.5, 2.5, 3.5])
+    assert getattr(fp.Scene(), name).shape == (0,)

@@ -28,6 +28,17 @@ def _tolerances(rtol, atol):
     atol = _checks.scalar(atol, "atol", low=0.0)
     return rtol, atol
 
+def _read_only(a):
+    """A view of ``a`` that cannot be made writeable again: its base is a
+    read-only buffer (``setflags(write=True)`` on a plain read-only view of a
+    writeable array succeeds)."""
+    if a.size == 0:
+        out = a.copy()
+        out.setflags(write=False)
+        return out
+    return np.frombuffer(memoryview(a).toreadonly(), a.dtype).reshape(a.shape)
+
+
 _ADDABLE = (Gravity, Drag, Springs, ForceField, Plane)
 
 
@@ -280,16 +291,12 @@ class Scene:
     @property
     def mass(self):
         """Masses [kg], (N,) read-only view (pinning changes inv_mass only)."""
-        m = self._model.mass.view()
-        m.setflags(write=False)
-        return m
+        return _read_only(self._model.mass)
 
     @property
     def inv_mass(self):
         """``1/mass`` [1/kg], 0 for pinned particles; (N,) read-only view."""
-        m = self._model.inv_mass.view()
-        m.setflags(write=False)
-        return m
+        return _read_only(self._model.inv_mass)
 
     @property
     def pinned(self):
