@@ -137,3 +137,20 @@ def dtype_choice(value, name="dtype"):
     if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
         raise ValueError(f"{name}: must be float64 or float32, got {dt}")
     return dt
+
+
+def masses(value, name, count, dtype):
+    """Masses [kg]: finite and > 0 with ``1/mass`` finite in ``dtype``.
+
+    Returns ``(mass, inv_mass)``, arrays of shape (count,) in ``dtype``
+    (``inv_mass`` computed in float64, then cast).
+    """
+    dtype = np.dtype(dtype)
+    m = per_item(value, name, count, dtype, low=0.0, low_open=True)
+    with np.errstate(over="ignore", divide="ignore"):
+        inv = (np.float64(1.0) / m).astype(dtype)
+    if not np.all(np.isfinite(inv)):
+        i = int(np.argmax(~np.isfinite(inv)))
+        raise ValueError(f"{name}: 1/mass must be finite in {dtype.name}; item {i} is "
+                         f"{m[i]!r}, too small; use a larger mass or float64")
+    return m, inv
