@@ -17,6 +17,10 @@ def box(count, low, high, seed=0):
     hi = _checks.vec3(high, "high")
     if np.any(hi < lo):
         raise ValueError(f"high: must be >= low in every component, got low={lo}, high={hi}")
+    with np.errstate(over="ignore"):
+        if not np.all(np.isfinite(hi - lo)):
+            raise ValueError(f"high: high - low overflows float64, got low={lo}, high={hi}; "
+                             "use a smaller box")
     rng = np.random.default_rng(_checks.count(seed, "seed"))
     return lo + (hi - lo) * rng.random((count, 3))
 
@@ -43,8 +47,18 @@ def grid(shape, spacing, origin=(0.0, 0.0, 0.0)):
     nx, ny, nz = (_checks.count(s, f"shape[{a}]", low=1) for a, s in enumerate(shape))
     h = _checks.scalar(spacing, "spacing", low=0.0, low_open=True)
     o = _checks.vec3(origin, "origin")
+    _fits(o, h, (nx, ny, nz))
     i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
     return o + h * np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64)
+
+
+def _fits(origin, spacing, shape):
+    # The farthest particle, computed as the builders compute it.
+    with np.errstate(over="ignore"):
+        far = origin + spacing * (np.array(shape, dtype=np.float64) - 1.0)
+    if not np.all(np.isfinite(far)):
+        raise ValueError(f"spacing: the lattice reaches {far} m, beyond float64; "
+                         "use a smaller spacing or origin")
 
 
 def cloth(shape, spacing, origin=(0.0, 0.0, 0.0)):
@@ -76,6 +90,7 @@ def cloth(shape, spacing, origin=(0.0, 0.0, 0.0)):
     ny = _checks.count(shape[1], "shape[1]", low=2)
     h = _checks.scalar(spacing, "spacing", low=0.0, low_open=True)
     o = _checks.vec3(origin, "origin")
+    _fits(o, h, (nx, ny, 1))
     i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     x = np.stack([o[0] + h * i.ravel(), o[1] + h * j.ravel(), np.full(nx * ny, o[2])], axis=1)
     idx = (i * ny + j)

@@ -1,0 +1,331 @@
+"""Scene files that are wrong in every way: each is a SceneFileError naming the key.
+
+``validate`` (``scenefile.load``) must refuse everything ``run`` refuses, with
+the same message, before anything of the scene's size is allocated.
+"""
+
+import os
+import re
+import threading
+
+import numpy as np
+import pytest
+
+from fastparticles import batch, cli, scenefile
+from fastparticles.scenefile import SceneFileError
+
+GRID = '[[particles]]\nkind = "grid"\nshape = [2, 1, 1]\nspacing = 1.0\n'
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def refused(path, key):
+    """load and check both refuse ``path`` naming ``key``; returns the message."""
+    with pytest.raises(SceneFileError) as info:
+        scenefile.load(path)
+    msg = str(info.value)
+    assert isinstance(info.value, ValueError)
+    assert all(line.startswith(f"{path}: ") for line in msg.splitlines()), msg
+    assert key in msg, msg
+    with pytest.raises(SceneFileError) as again:
+        scenefile.check(path)
+    assert str(again.value) == msg
+    return msg
+
+
+def cli_stderr(capsys, *argv):
+    rc = cli.main([str(a) for a in argv])
+    return rc, capsys.readouterr().err
+
+
+# -- item 11: bad values are SceneFileErrors, never KeyError/TypeError/RecursionError --
+@pytest.mark.parametrize("pin", ['"corner"', "3", "[-1]", "[1.5]", "true", "[[0]]", "{a = 1}",
+                                 '"corners"', "[2]"])
+def test_every_bad_pin_names_the_key(tmp_path, pin):
+    path = write(tmp_path, GRID + f"pin = {pin}\n")
+    refused(path, "particles#1.pin")
+
+
+@pytest.mark.parametrize("pin", ['"corner"', "3", "[-1]", "[1.5]", "true"])
+def test_bad_pin_on_a_cloth_block_names_the_key(tmp_path, pin):
+    path = write(tmp_path, '[[particles]]\nkind = "cloth"\nshape = [3, 3]\nspacing = 0.1\n'
+                           f"pin = {pin}\n")
+    refused(path, "particles#1.pin")
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[[particles]]\nkind = [1]\n', "particles#1.kind"),
+    ('[[particles]]\nkind = {a = 1}\n', "particles#1.kind"),
+    ('[[particles]]\nkind = "file"\npath = "a.npz"\nframe = "last"\n', "particles#1.frame"),
+    ('[[particles]]\nkind = "file"\npath = 3\n', "particles#1.path"),
+    ("[run]\nt_end = 1e300\ndt = 1e-300\n", "run.t_end"),
+    (f"[run]\nsteps = {2 ** 60}\n", "run.steps"),
+])
+def test_other_bad_values_name_the_key(tmp_path, text, key):
+    np.savez(tmp_path / "a.npz", x=np.zeros((2, 3)))
+    refused(write(tmp_path, text), key)
+
+
+def test_too_many_steps_from_overrides_is_a_value_error():
+    settings = scenefile.RunSettings(t_end=1e300, dt=1e-300)
+    with pytest.raises(ValueError, match="t_end / dt"):
+        settings.n_steps()
+
+
+@pytest.mark.parametrize("nest", [
+    lambda d: "a = " + "[" * d + "]" * d,
+    lambda d: "a = " + "{b = " * d + "1" + "}" * d,
+    lambda d: GRID + "pin = " + "[" * d + "0" + "]" * d,
+])
+def test_deeply_nested_toml(tmp_path, nest):
+    refused(write(tmp_path, nest(1000) + "\n"), "nested")
+
+
+def test_bad_values_are_quoted_short(tmp_path):
+    path = write(tmp_path, GRID + "pin = " + "[" * 200 + "0" + "]" * 200 + "\n")
+    msg = refused(path, "particles#1.pin")
+    assert len(msg) < 400
+
+
+def test_scene_file_too_large(tmp_path, monkeypatch):
+    monkeypatch.setattr(scenefile, "MAX_FILE_BYTES", 64)
+    path = write(tmp_path, GRID + "# " + "x" * 100 + "\n")
+    with pytest.raises(SceneFileError, match="larger than"):
+        scenefile.load(path)
+
+
+# -- referenced files ---------------------------------------------------------------
+def file_scene(tmp_path, data="start.npz", more="", dtype="float64"):
+    return write(tmp_path, f'[scene]\ndtype = "{dtype}"\n[[particles]]\nkind = "file"\n'
+                           f'path = "{data}"\n{more}')
+
+
+def test_npy_positions_are_read(tmp_path):
+    x = np.random.default_rng(5).random((4, 3)) + 2.0
+    np.save(tmp_path / "x.npy", x)
+    scene, _ = scenefile.build(scenefile.load(file_scene(tmp_path, "x.npy", "mass = 0.25\n")))
+    np.testing.assert_array_equal(scene.x, x)
+    np.testing.assert_array_equal(scene.mass, np.full(4, 0.25))
+    # frames in an .npy: only the chosen one
+    np.save(tmp_path / "f.npy", np.stack([x, 2 * x, 3 * x]))
+    scene, _ = scenefile.build(scenefile.load(file_scene(tmp_path, "f.npy", "frame = -2\n")))
+    np.testing.assert_array_equal(scene.x, 2 * x)
+
+
+def test_fortran_order_and_int_arrays(tmp_path):
+    x = np.asfortranarray(np.arange(24, dtype=np.int32).reshape(2, 4, 3))
+    np.savez(tmp_path / "start.npz", x=x, v=np.ones((4, 3), ">f4"), mass=np.int64(3))
+    scene, _ = scenefile.build(scenefile.load(file_scene(tmp_path, more="frame = 1\n")))
+    np.testing.assert_array_equal(scene.x, x[1].astype(float))
+    np.testing.assert_array_equal(scene.v, np.ones((4, 3)))
+    np.testing.assert_array_equal(scene.mass, np.full(4, 3.0))
+
+
+def _nan_x():
+    x = np.ones((3, 3))
+    x[1, 2] = np.nan
+    return x
+
+
+@pytest.mark.parametrize("arrays, dtype, expect", [
+    (dict(x=_nan_x()), "float64", r"'x' in 'start\.npz': must be finite .* \(1, 2\)"),
+    (dict(x=np.full((3, 3), 1e39)), "float32", r"'x' in 'start\.npz': must be finite in float32"),
+    (dict(x=np.ones((3, 3)), v=np.full((3, 3), np.inf)), "float64", r"'v' in 'start\.npz'"),
+    (dict(x=np.ones((3, 3)), mass=np.array([1.0, 0.0, 1.0])), "float64",
+     r"'mass' in 'start\.npz': must be > 0"),
+    (dict(x=np.ones((3, 3)), mass=np.array([1.0, -2.0, 1.0])), "float64", r"must be > 0"),
+    (dict(x=np.ones((3, 3)), mass=np.array([1.0, np.nan, 1.0])), "float64", r"must be finite"),
+    (dict(x=np.ones((3, 3)), mass=np.array([1.0, 1e-40, 1.0])), "float32",
+     r"1/mass must be finite in float32; item 1"),
+    (dict(x=np.ones((3, 3)), mass=np.array([1.0, 1e-310, 1.0])), "float64",
+     r"1/mass must be finite in float64"),
+    (dict(x=np.ones((3, 3)), mass=np.ones(4)), "float64", r"'mass' .* has shape \(4,\)"),
+    (dict(x=np.ones((3, 3)), v=np.ones((2, 3))), "float64", r"'v' .* has shape \(2, 3\)"),
+    (dict(x=np.ones((3, 2))), "float64", r"'x' .* has shape \(3, 2\)"),
+    (dict(x=np.ones((3, 3), complex)), "float64", r"'x' holds complex128"),
+    (dict(y=np.ones((3, 3))), "float64", r"has no array 'x'"),
+    (dict(x=np.ones((0, 3, 3))), "float64", r"has no frames"),
+])
+def test_bad_contents_of_a_referenced_file(tmp_path, arrays, dtype, expect):
+    np.savez(tmp_path / "start.npz", **arrays)
+    msg = refused(file_scene(tmp_path, dtype=dtype), "particles#1.path")
+    assert re.search(expect, msg), msg
+
+
+@pytest.mark.parametrize("save", ["npz", "npy"])
+def test_pickles_are_never_loaded(tmp_path, save):
+    marker = tmp_path / "ran"
+
+    class Evil:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    x = np.empty(1, object)
+    x[0] = Evil()
+    if save == "npz":
+        np.savez(tmp_path / "start.npz", x=x)
+    else:
+        np.save(tmp_path / "start.npz", x)  # a .npy behind an .npz name: read by its bytes
+        os.replace(tmp_path / "start.npz.npy", tmp_path / "start.npz")
+    msg = refused(file_scene(tmp_path), "particles#1.path")
+    assert "object" in msg and not marker.exists()
+
+
+@pytest.mark.parametrize("make, expect", [
+    (lambda p: p.write_text("x = 1\n"), "neither an .npz nor an .npy"),
+    (lambda p: p.mkdir(), "not a regular file"),
+    (lambda p: p.write_bytes(b"PK\x03\x04 not really a zip"), "cannot read"),
+    (lambda p: (np.save(p.with_suffix(".npy"), np.ones((100, 3))),
+                p.write_bytes(p.with_suffix(".npy").read_bytes()[:-40])), "cut short"),
+])
+def test_unreadable_referenced_files(tmp_path, make, expect):
+    make(tmp_path / "start.npz")
+    assert expect in refused(file_scene(tmp_path), "particles#1.path")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_is_refused_without_blocking(tmp_path):
+    os.mkfifo(tmp_path / "start.npz")
+    path, out = file_scene(tmp_path), []
+
+    def go():
+        try:
+            scenefile.load(path)
+        except SceneFileError as e:
+            out.append(str(e))
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(60)
+    assert out and "not a regular file" in out[0]
+
+
+# -- item 12: sizes and memory before anything is allocated ------------------------
+@pytest.mark.parametrize("block, key, n", [
+    ('kind = "box"\ncount = 1000000000000\nlow = [0, 0, 0]\nhigh = [1, 1, 1]\n', "count",
+     10 ** 12),
+    ('kind = "grid"\nshape = [4294967296, 4294967296, 1]\nspacing = 1.0\n', "shape", 2 ** 64),
+    ('kind = "grid"\nshape = [4294967296, 4294967296, 4294967296]\nspacing = 1.0\n', "shape",
+     2 ** 96),
+    ('kind = "cloth"\nshape = [4294967296, 4294967296]\nspacing = 1.0\n', "shape", 2 ** 64),
+])
+def test_huge_scenes_are_refused_before_allocating(tmp_path, block, key, n):
+    msg = refused(write(tmp_path, f"[[particles]]\n{block}"), f"particles#1.{key}")
+    assert "memory" in msg and f"{n} particles" in msg
+
+
+def test_huge_referenced_file_is_refused_from_its_header(tmp_path, monkeypatch):
+    np.save(tmp_path / "x.npy", np.zeros((2000, 3)))
+    path = file_scene(tmp_path, "x.npy")
+    monkeypatch.setattr(scenefile, "memory_limit", lambda: 2000 * 100)
+    assert "2000 particles" in refused(path, "particles#1.path")
+
+
+def test_the_memory_limit_is_what_decides(tmp_path, monkeypatch):
+    # 1000 particles fit 10 MiB, 100000 do not (the estimate is a few hundred bytes each)
+    monkeypatch.setattr(scenefile, "memory_limit", lambda: 10 * 2 ** 20)
+    small = '[[particles]]\nkind = "grid"\nshape = [10, 10, 10]\nspacing = 1.0\n'
+    assert sum(b["size"] for b in scenefile.load(write(tmp_path, small)).particles) == 1000
+    big = small.replace("[10, 10, 10]", "[100, 100, 10]")
+    refused(write(tmp_path, big), "particles#1.shape")
+    assert scenefile.memory_needed(100_000) > 10 * 2 ** 20 > scenefile.memory_needed(1000)
+    # springs count too: a cloth needs more than a grid of as many particles
+    assert scenefile.memory_needed(100, 400) > scenefile.memory_needed(100)
+
+
+def test_memory_limit_is_the_physical_memory():
+    want = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    assert scenefile.memory_limit() == want
+
+
+# -- item 12: what run (the Scene API) refuses, validate refuses, with the same message --
+F32 = '[scene]\ndtype = "float32"\n'
+CLOTH = '[[particles]]\nkind = "cloth"\nshape = [3, 3]\nspacing = 0.1\n'
+BOX = '[[particles]]\nkind = "box"\ncount = 5\nlow = [0, 0, 0]\nhigh = [1, 1, 1]\n'
+RUN_REFUSES = [
+    (F32 + GRID.replace("1.0", "1e39"), "particles#1.spacing"),
+    (F32 + GRID.replace("spacing = 1.0", "spacing = 1e37\norigin = [3.4e38, 0, 0]"),
+     "particles#1.spacing"),
+    (F32 + GRID.replace("spacing = 1.0", "spacing = 1.0\norigin = [1e39, 0, 0]"),
+     "particles#1.origin"),
+    (F32 + GRID.replace("[2, 1, 1]", "[101, 1, 1]").replace("1.0", "4e36"), "particles#1.spacing"),
+    (F32 + BOX.replace("high = [1, 1, 1]", "high = [1, 1, 1e39]"), "particles#1.high"),
+    (BOX.replace("low = [0, 0, 0]", "low = [-1e308, 0, 0]").replace("high = [1,", "high = [1e308,"),
+     "particles#1.high"),
+    (GRID.replace("[2, 1, 1]", "[3, 1, 1]").replace("1.0", "1e308"), "particles#1.spacing"),
+    (F32 + GRID + "velocity = [0, 0, 1e39]\n", "particles#1.velocity"),
+    (F32 + BOX + "velocity = [0, 0, 3e38]\nvelocity_jitter = 1e38\n",
+     "particles#1.velocity_jitter"),
+    (F32 + GRID + "mass = 1e-40\n", "particles#1.mass"),
+    (F32 + GRID + "mass = 1e-50\n", "particles#1.mass"),
+    (F32 + GRID + "mass = 1e39\n", "particles#1.mass"),
+    (GRID + "mass = 1e-310\n", "particles#1.mass"),
+    (F32 + CLOTH + "ks = 1e39\n", "particles#1.ks"),
+    (F32 + CLOTH + "shear_kd = 1e39\n", "particles#1.shear_kd"),
+    (F32 + GRID + "[[springs]]\npairs = [[0, 1]]\nrest = 1e39\n", "springs#1.rest"),
+    (F32 + GRID + "[[springs]]\npairs = [[0, 1]]\nks = 1e39\n", "springs#1.ks"),
+    (F32 + "[gravity]\ng = [0, 0, -1e39]\n", "gravity.g"),
+    (F32 + "[drag]\nk = 1e39\n", "drag.k"),
+    (F32 + "[[planes]]\npoint = [0, 0, 1e39]\nnormal = [0, 0, 1]\n", "planes#1.point"),
+    (F32 + "[[planes]]\nnormal = [0, 0, 1]\nfriction = 1e39\n", "planes#1.friction"),
+]
+
+
+@pytest.mark.parametrize("text, key", RUN_REFUSES)
+def test_validate_refuses_what_run_refuses(tmp_path, capsys, text, key):
+    path = write(tmp_path, text)
+    msg = refused(path, key)
+    rc_v, err_v = cli_stderr(capsys, "validate", path)
+    rc_r, err_r = cli_stderr(capsys, "run", path, "--steps", "3")
+    assert rc_v == rc_r == 2
+    assert err_v == err_r == msg + "\n"
+
+
+@pytest.mark.parametrize("text, key", RUN_REFUSES)
+def test_build_itself_names_the_block_when_a_check_is_skipped(tmp_path, monkeypatch, text, key):
+    # Defence in depth: were the checks in load to miss one, build still turns
+    # the Scene API's ValueError into a SceneFileError naming the block.
+    for name in ("_check_positions", "_check_velocity", "_check_mass", "_check_params"):
+        monkeypatch.setattr(scenefile, name, lambda *a: None)
+    spec = scenefile.load(write(tmp_path, text))
+    with pytest.raises(SceneFileError) as info:
+        scenefile.build(spec)
+    block = re.match(r"(\w+(#\d+)?)", key).group(1)
+    assert f": {block}: cannot build" in str(info.value), str(info.value)
+
+
+def test_values_just_inside_float32_build(tmp_path):
+    text = (F32 + GRID.replace("[2, 1, 1]", "[101, 1, 1]").replace("1.0", "3e36")
+            + "mass = 1e-37\nvelocity = [0, 0, 3e38]\n")
+    scene, _ = scenefile.build(scenefile.check(write(tmp_path, text)))
+    assert scene.dtype == np.float32 and np.isfinite(scene.x).all()
+    assert scene.x[-1, 0] == np.float32(3e38)
+
+
+@pytest.mark.parametrize("pin", ['"corner"', "[1.5]"])
+def test_validate_and_run_give_the_same_message(tmp_path, capsys, pin):
+    path = write(tmp_path, GRID + f"pin = {pin}\n")
+    rc_v, err_v = cli_stderr(capsys, "validate", path)
+    rc_r, err_r = cli_stderr(capsys, "run", path)
+    assert rc_v == rc_r == 2 and err_v == err_r and "particles#1.pin" in err_v
+
+
+# -- a batch of one bad and one good file fails the bad one only ----------------------
+def test_batch_with_a_bad_pin_fails_only_that_scene(tmp_path):
+    good = write(tmp_path, "[run]\ndt = 0.01\nsteps = 4\n[gravity]\ng = [0.0, 0.0, -2.0]\n"
+                 + GRID + "pin = [1]\n", "good.toml")
+    bad = write(tmp_path, GRID + 'pin = "corner"\n', "bad.toml")
+    results, failed = batch.batch([str(bad), str(good)], str(tmp_path / "out"), workers=1)
+    assert failed == 1
+    assert [r["status"] for r in results] == ["invalid", "ok"]
+    assert "particles#1.pin" in results[0]["detail"]
+    with np.load(tmp_path / "out" / "good.npz") as d:
+        # particle 1 is pinned; particle 0 falls: symplectic Euler under constant g
+        # gives z_n = g dt^2 n (n + 1) / 2
+        n, dt = 4, 0.01
+        np.testing.assert_allclose(d["x"][-1], [[0.0, 0.0, -2.0 * dt ** 2 * n * (n + 1) / 2],
+                                                [1.0, 0.0, 0.0]], rtol=1e-12, atol=1e-15)
