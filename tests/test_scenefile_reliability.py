@@ -222,6 +222,11 @@ def test_huge_referenced_file_is_refused_from_its_header(tmp_path, monkeypatch):
     np.save(tmp_path / "x.npy", np.zeros((2000, 3)))
     path = file_scene(tmp_path, "x.npy")
     monkeypatch.setattr(scenefile, "memory_limit", lambda: 2000 * 100)
+
+    def never(*args):
+        raise AssertionError("the data was read before the size was checked")
+
+    monkeypatch.setattr(scenefile._Arrays, "read", never)
     assert "2000 particles" in refused(path, "particles#1.path")
 
 

@@ -702,8 +702,9 @@ def loads(text, path="<scene>"):
     elif run.steps is not None and run.steps > MAX_STEPS:
         problems.append(f"run.steps: {run.steps} is more than {MAX_STEPS} (2**53); "
                         "use fewer steps")
-    elif run.steps is None and not (1.0 if run.t_end is None else run.t_end) / run.dt <= MAX_STEPS:
-        problems.append(f"run.t_end: {_too_many_steps((run.t_end or 1.0) / run.dt)}")
+    elif run.steps is None and not (ratio := (1.0 if run.t_end is None else run.t_end)
+                                    / run.dt) <= MAX_STEPS:
+        problems.append(f"run.t_end: {_too_many_steps(ratio)}")
     blocks, whole = {}, []
     for name in ("particles", *_BLOCKS):
         raw = doc.get(name, [])
@@ -757,8 +758,9 @@ def loads(text, path="<scene>"):
                             "[[particles]] blocks in file order)")
     need, limit = memory_needed(n, n_springs, dtype, read), memory_limit()
     if need > limit:
-        size, where, b, _ = max(sized, key=lambda t: t[0])
-        key = {"box": "count", "grid": "shape", "cloth": "shape", "file": "path"}[b["kind"]]
+        size, where, b, _ = max(sized, key=lambda t: t[0], default=(0, "springs", None, 0))
+        key = {"box": "count", "grid": "shape", "cloth": "shape", "file": "path"}[
+            b["kind"]] if b is not None else ""
         problems.append(f"{where}{key}: the scene needs about {_size_text(need)} of memory "
                         f"({n} particles, {n_springs} springs; this block has {size}), more "
                         f"than this machine's {_size_text(limit)}; use fewer particles")
@@ -902,7 +904,7 @@ def build(spec):
             if len(pairs):
                 scene.add(Springs(pairs, ks=s["ks"], kd=s["kd"], rest=s["rest"]))
                 all_pairs.append(pairs)
-        where = "particles: pin:"
+        where = "particles:"
         if pins:
             scene.pin(np.asarray(pins, dtype=np.int64))
         where = "gravity:"
