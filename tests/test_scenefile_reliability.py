@@ -242,6 +242,7 @@ def test_the_memory_limit_is_what_decides(tmp_path, monkeypatch):
     assert scenefile.memory_needed(100, 400) > scenefile.memory_needed(100)
 
 
+@pytest.mark.skipif(not hasattr(os, "sysconf"), reason="no sysconf here")
 def test_memory_limit_is_the_physical_memory():
     want = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     assert scenefile.memory_limit() == want
@@ -334,3 +335,49 @@ def test_batch_with_a_bad_pin_fails_only_that_scene(tmp_path):
         n, dt = 4, 0.01
         np.testing.assert_allclose(d["x"][-1], [[0.0, 0.0, -2.0 * dt ** 2 * n * (n + 1) / 2],
                                                 [1.0, 0.0, 0.0]], rtol=1e-12, atol=1e-15)
+
+
+# -- every key, every kind of bad value: a SceneFileError naming it, or a scene ------
+VALUES = ['"x"', '""', "0", "-1", "1.5", "true", "[]", "[1]", "[[1]]", "[-1, 2]", "{a = 1}",
+          "1e308", "-1e308", "nan", "inf", "1e-320", f"{2 ** 63 - 1}", "[1e39, 0, 0]",
+          "[0, 0, nan]", "[1, 2, 3]", "[2, 2]", "[0, 1e308, 0]", '"corners"']
+BASES = {
+    "box": BOX, "grid": GRID, "cloth": CLOTH,
+    "file": '[[particles]]\nkind = "file"\npath = "start.npz"\n',
+    "springs": GRID + "[[springs]]\npairs = [[0, 1]]\n",
+    "planes": "[[planes]]\nnormal = [0, 0, 1]\n",
+    "run": "[run]\n", "gravity": "[gravity]\ng = [0, 0, -1]\n", "drag": "[drag]\nk = 0.5\n",
+    "scene": "[scene]\n",
+}
+KEYS = [(base, key) for base, keys in {
+    "box": scenefile._COMMON.keys() | scenefile._KINDS["box"].keys(),
+    "grid": scenefile._COMMON.keys() | scenefile._KINDS["grid"].keys(),
+    "cloth": scenefile._COMMON.keys() | scenefile._KINDS["cloth"].keys(),
+    "file": scenefile._COMMON.keys() | scenefile._KINDS["file"].keys(),
+    "springs": scenefile._BLOCKS["springs"].keys(), "planes": scenefile._BLOCKS["planes"].keys(),
+    "run": scenefile._SECTIONS["run"].keys(), "gravity": ["g"], "drag": ["k"],
+    "scene": ["dtype"],
+}.items() for key in sorted(keys)]
+
+
+def _with(text, key, value):
+    lines = [ln for ln in text.splitlines() if not ln.startswith(f"{key} =")]
+    return "\n".join(lines) + f"\n{key} = {value}\n"
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("base, key", KEYS)
+def test_every_key_with_every_bad_value(tmp_path, base, key, dtype):
+    np.savez(tmp_path / "start.npz", x=np.ones((4, 3)), mass=np.full(4, 2.0))
+    for value in VALUES:
+        text = f'[scene]\ndtype = "{dtype}"\n' + _with(BASES[base], key, value)
+        if base == "scene":
+            text = _with("[scene]\n", key, value)
+        path = write(tmp_path, text)
+        try:
+            spec = scenefile.check(path)
+        except SceneFileError as e:
+            assert str(e).startswith(f"{path}: "), str(e)
+            continue
+        scene, _ = scenefile.build(spec)
+        assert np.isfinite(scene.x).all() and np.isfinite(scene.inv_mass).all()

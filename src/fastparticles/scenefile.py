@@ -289,7 +289,13 @@ class RunSettings:
 
 @dataclass
 class SceneSpec:
-    """A checked scene file: plain values, defaults filled in."""
+    """A checked scene file: plain values, defaults filled in.
+
+    Each particle block also has ``size`` and ``first`` (its particle count
+    and the number of its first particle); a ``kind = "file"`` block has
+    ``arrays``, the checked float64 ``x`` (n, 3), ``v`` (n, 3) or None and
+    ``mass`` (n,) or None read from its file.
+    """
 
     path: str
     scene: dict
