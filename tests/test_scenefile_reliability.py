@@ -74,6 +74,9 @@ def test_too_many_steps_from_overrides_is_a_value_error():
     settings = scenefile.RunSettings(t_end=1e300, dt=1e-300)
     with pytest.raises(ValueError, match="t_end / dt"):
         settings.n_steps()
+    with pytest.raises(ValueError, match="steps: 1180591620717411303424 is more than"):
+        scenefile.RunSettings(steps=2 ** 70).n_steps()
+    assert scenefile.RunSettings(t_end=3.0, dt=0.25).n_steps() == 12
 
 
 @pytest.mark.parametrize("nest", [

@@ -272,10 +272,13 @@ class RunSettings:
     def n_steps(self):
         """Fixed steps of ``dt`` from t = 0: ``steps``, or ``round(t_end / dt)``.
 
-        Raises ``ValueError`` when ``t_end / dt`` is more than
+        Raises ``ValueError`` when ``steps`` or ``t_end / dt`` is more than
         :data:`MAX_STEPS` (or not finite), instead of an ``OverflowError``.
         """
         if self.steps is not None:
+            if self.steps > MAX_STEPS:
+                raise ValueError(f"steps: {self.steps} is more than {MAX_STEPS} (2**53); "
+                                 "use fewer steps")
             return self.steps
         steps = (1.0 if self.t_end is None else self.t_end) / self.dt
         if not steps <= MAX_STEPS:
