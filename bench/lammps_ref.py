@@ -204,7 +204,13 @@ def parse_log(text):
 def _timed_runs(L, logdir, steps, repeats):
     """``run 0`` (setup: neighbour lists, first forces), then ``repeats``
     timed ``run steps pre no`` (no second setup), each logged apart."""
-    L.command("run 0 post no")
+    # LAMMPS prints cumulative build counts: each run's own is a difference
+    path = os.path.join(logdir, "setup.log")
+    L.command(f"log {path}")
+    L.command("run 0 post yes")
+    L.command("log none")
+    with open(path) as fh:
+        before = parse_log(fh.read())
     runs = []
     for k in range(repeats):
         path = os.path.join(logdir, f"run{k}.log")
@@ -216,6 +222,11 @@ def _timed_runs(L, logdir, steps, repeats):
         with open(path) as fh:
             info = parse_log(fh.read())
         info["wall_s"] = wall
+        for key in ("neighbor_builds", "dangerous_builds"):
+            if key in info and key in before:
+                total = info[key]
+                info[key] = total - before[key]
+                before[key] = total
         runs.append(info)
     return runs
 
@@ -250,8 +261,9 @@ def run_lj(cells=20, threads=None, policy="shipped", steps=100, repeats=1):
         ``atom_steps_per_s`` (atoms * steps / wall time of the fastest
         ``run`` command, setup excluded), ``wall_s`` (every repeat),
         ``loop_s`` and ``fractions`` (LAMMPS's timing breakdown: Pair,
-        Neigh, ... as fractions of its loop time), ``neighbor_builds``,
-        ``dangerous_builds`` (exact policy only), ``atoms``, ``steps``.
+        Neigh, ... as fractions of its loop time), ``neighbor_builds`` and
+        ``dangerous_builds`` (exact policy only) during that run, ``atoms``,
+        ``steps``.
     """
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"steps must be an int >= 1, got {steps!r}")
@@ -436,7 +448,7 @@ def _fmt(coeffs):
 def granular_box(n, d=GRAN["d"], spacing=GRAN["spacing"]):
     """Box size and a column of ``n`` spheres on a jittered cubic grid.
 
-    The column is about twice as tall as wide, its first layer on the floor;
+    The column is about twice as tall as wide, its first layer at the floor;
     the grid pitch is ``spacing * d``.  With ``spacing`` 1 the spheres touch
     (a dense pile: every step has contacts, the benchmark's case); above 1
     they start apart, jittered by up to ``(spacing - 1) / 5 * d`` per axis,
@@ -462,7 +474,8 @@ def granular_box(n, d=GRAN["d"], spacing=GRAN["spacing"]):
     amp = (spacing - 1.0) / 5.0 * d
     jitter = rng.uniform(-amp, amp, size=(n, 3))
     x = (ijk + 0.5) * pitch + jitter
-    x[:, 2] -= (pitch - d) / 2.0  # first layer resting on the floor
+    # first layer on the floor, none below it: centres at d/2 + 2 amp +- amp
+    x[:, 2] += d / 2.0 + 2.0 * amp - 0.5 * pitch
     width = side * pitch
     height = (layers + 2) * pitch
     return width, height, x
