@@ -85,7 +85,13 @@ def load_lammps():
 def new_lammps(log=None):
     """A LAMMPS instance that prints nothing; ``log``: a file for its log."""
     cls = load_lammps()
-    return cls(cmdargs=["-log", log or "none", "-screen", "none", "-nocite"])
+    try:
+        return cls(cmdargs=["-log", log or "none", "-screen", "none", "-nocite"])
+    except OSError as e:
+        if "libmpi" in str(e):
+            raise ImportError(f"LAMMPS's wheel needs MPICH's runtime ({e}): "
+                              f"pip install mpich (or '.[lammps]')") from e
+        raise
 
 
 def versions():
@@ -176,7 +182,8 @@ def parse_log(text):
     Returns
     -------
     dict
-        ``loop_s`` (LAMMPS's "Loop time"), ``fractions`` (section name ->
+        ``loop_s`` (LAMMPS's "Loop time"), ``cpu_use`` (its CPU time over
+        wall time, per thread), ``omp_threads``, ``fractions`` (section name ->
         fraction of the loop: Pair, Neigh, Comm, Modify, Output, Other),
         ``neighbor_builds`` and ``dangerous_builds`` where printed.
     """
@@ -184,9 +191,10 @@ def parse_log(text):
     m = re.search(r"Loop time of ([-\d.eE+]+) on (\d+) procs for (\d+) steps", text)
     if m:
         out["loop_s"] = float(m.group(1))
-    m = re.search(r"(\d+) MPI tasks x (\d+) OpenMP threads", text)
+    m = re.search(r"([\d.]+)% CPU use with (\d+) MPI tasks x (\d+) OpenMP threads", text)
     if m:
-        out["omp_threads"] = int(m.group(2))
+        out["cpu_use"] = float(m.group(1)) / 100.0
+        out["omp_threads"] = int(m.group(3))
     for line in text.splitlines():
         s = _SECTION.match(line.strip())
         if s:
@@ -215,13 +223,16 @@ def _timed_runs(L, logdir, steps, repeats):
     for k in range(repeats):
         path = os.path.join(logdir, f"run{k}.log")
         L.command(f"log {path}")
+        c = time.process_time()
         t = time.perf_counter()
         L.command(f"run {int(steps)} pre no post yes")
         wall = time.perf_counter() - t
+        cpu = time.process_time() - c
         L.command("log none")
         with open(path) as fh:
             info = parse_log(fh.read())
         info["wall_s"] = wall
+        info["cpu_s"] = cpu
         for key in ("neighbor_builds", "dangerous_builds"):
             if key in info and key in before:
                 total = info[key]
@@ -236,20 +247,27 @@ def _summary(runs, natoms, steps):
     return {"atoms": natoms, "steps": int(steps),
             "atom_steps_per_s": natoms * steps / best["wall_s"],
             "wall_s": [r["wall_s"] for r in runs],
+            # CPU seconds of all threads of the fastest run: on a shared
+            # machine the wall time also counts the time other jobs held
+            # the cores; "cpu_use" is LAMMPS's own ratio of the two
+            "cpu_s": best["cpu_s"], "cpu_use": best.get("cpu_use"),
             "loop_s": best.get("loop_s"), "fractions": best["fractions"],
             "neighbor_builds": best.get("neighbor_builds"),
             "dangerous_builds": best.get("dangerous_builds"),
             "omp_threads": best.get("omp_threads"),
-            "load_1min": os.getloadavg()[0]}
+            "load_1min": os.getloadavg()[0],
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
 
 
-def run_lj(cells=20, threads=None, policy="shipped", steps=100, repeats=1):
+def run_lj(cells=20, threads=None, policy="shipped", steps=100, repeats=1,
+           temperature=LJ["temperature"]):
     """Time LAMMPS's LJ melt.
 
     Parameters
     ----------
-    cells, threads, policy
-        See :func:`lj_commands`.
+    cells, threads, policy, temperature
+        See :func:`lj_commands`.  LAMMPS's ``bench/in.lj`` itself starts at
+        T = 1.44; ``examples/melt`` and the default here at 3.0.
     steps : int
         Steps per timed ``run`` (the LAMMPS benchmark's 100).
     repeats : int
@@ -269,7 +287,7 @@ def run_lj(cells=20, threads=None, policy="shipped", steps=100, repeats=1):
         raise ValueError(f"steps must be an int >= 1, got {steps!r}")
     if not isinstance(repeats, (int, np.integer)) or repeats < 1:
         raise ValueError(f"repeats must be an int >= 1, got {repeats!r}")
-    cmds = lj_commands(cells, policy, threads)
+    cmds = lj_commands(cells, policy, threads, temperature)
     L = new_lammps()
     try:
         L.commands_list(cmds)
@@ -279,7 +297,8 @@ def run_lj(cells=20, threads=None, policy="shipped", steps=100, repeats=1):
     finally:
         L.close()
     out = _summary(runs, n, steps)
-    out.update(cells=int(cells), threads=threads, policy=policy)
+    out.update(cells=int(cells), threads=threads, policy=policy,
+               temperature=temperature)
     return out
 
 
@@ -599,6 +618,7 @@ def _main(argv=None):
     ap.add_argument("--threads", default="none,1,2",
                     help="comma list; 'none' = plain styles")
     ap.add_argument("--policies", default="shipped,exact")
+    ap.add_argument("--temperature", type=float, default=LJ["temperature"])
     ap.add_argument("--gran-n", type=int, default=10_000)
     ap.add_argument("--gran-steps", type=int, default=200)
     a = ap.parse_args(argv)
@@ -606,7 +626,7 @@ def _main(argv=None):
     print(json.dumps(versions()))
     for pol in a.policies.split(","):
         for t in threads:
-            r = run_lj(a.cells, t, pol, a.steps, a.repeats)
+            r = run_lj(a.cells, t, pol, a.steps, a.repeats, a.temperature)
             print(json.dumps({"bench": "lj", **r}))
     if a.gran_n > 0:
         for t in threads:

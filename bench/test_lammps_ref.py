@@ -146,7 +146,7 @@ Neighbor list builds = 3
 Dangerous builds = 0
 """
     r = ref.parse_log(text)
-    assert r["loop_s"] == 0.5 and r["omp_threads"] == 2
+    assert r["loop_s"] == 0.5 and r["omp_threads"] == 2 and r["cpu_use"] == 1.0
     assert r["fractions"] == {"Pair": 0.8, "Neigh": 0.1, "Other": 0.1}
     assert r["neighbor_builds"] == 3 and r["dangerous_builds"] == 0
 
