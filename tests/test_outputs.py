@@ -23,9 +23,10 @@ def frames(k=4, n=N):
     return np.arange(k) * 0.25, rng.random((k, n, 3)), rng.random((k, n, 3))
 
 
-def write(fmt, path, record_v=True, k=4):
+def write(fmt, path, record_v=True, k=4, force=False):
     t, x, v = frames(k)
-    with outputs.open_writer(fmt, path, N, np.float64, record_v, SPRINGS, {"method": "m"}) as w:
+    with outputs.open_writer(fmt, path, N, np.float64, record_v, SPRINGS, {"method": "m"},
+                             force=force) as w:
         for j in range(k):
             w.write(t[j], x[j], v[j])
     return t, x, v
@@ -78,18 +79,19 @@ def test_hdf5_is_readable_while_the_run_writes(tmp_path):
         for j in range(2):
             w.write(t[j], x[j])
         # another process reads the file in progress, up to its last record
-        out = subprocess.run([sys.executable, "-c", READER, outputs.partial_path(p)],
+        out = subprocess.run([sys.executable, "-c", READER, w.tmp],
                              capture_output=True, text=True, timeout=120)
         assert out.returncode == 0, out.stderr
         k_t, k_x, last = out.stdout.split()
         assert (int(k_t), int(k_x)) == (2, 2) and float(last) == x[1, 0, 0]
         assert not p.exists()  # nothing under the final name until the run ends
         w.write(t[2], x[2])
+        partial = w.tmp
     finally:
         w.commit()
     with h5py.File(p, "r") as f:
         np.testing.assert_array_equal(f["x"][()], x)
-    assert not os.path.exists(outputs.partial_path(p))
+    assert not os.path.exists(partial) and os.listdir(tmp_path) == ["a.h5"]
 
 
 def test_vtk_read_back_with_meshio(tmp_path):
@@ -113,12 +115,13 @@ def test_vtk_read_back_with_meshio(tmp_path):
     np.testing.assert_array_equal(r.springs, SPRINGS)
 
 
-def test_vtk_replaces_an_existing_output(tmp_path):
+def test_vtk_replaces_an_existing_output_with_force(tmp_path):
     p = tmp_path / "a.vtk"
     write("vtk", p, k=4)
-    write("vtk", p, k=2)
+    write("vtk", p, k=2, force=True)
     assert len(outputs.load(p).t) == 2
     assert sorted(os.listdir(tmp_path)) == ["a.vtk"]
+    assert sorted(os.listdir(p)) == ["a.pvd", "a_00000.vtu", "a_00001.vtu", "meta.json"]
 
 
 @pytest.mark.parametrize("fmt, suffix", [("npz", ".npz"), ("hdf5", ".h5"), ("vtk", ".vtk")])
@@ -132,7 +135,7 @@ def test_failed_run_leaves_nothing_and_keeps_an_old_output(tmp_path, fmt, suffix
     assert os.listdir(tmp_path) == []
     write(fmt, p, record_v=False, k=3)
     with pytest.raises(RuntimeError, match="boom"):
-        with outputs.open_writer(fmt, p, N, np.float64) as w:
+        with outputs.open_writer(fmt, p, N, np.float64, force=True) as w:
             w.write(t[0], x[0])
             raise RuntimeError("boom")
     assert len(outputs.load(p).t) == 3  # the earlier output, untouched
@@ -205,3 +208,177 @@ def test_overrides_replace_file_values():
     assert (o.steps, o.t_end, o.dt, o.method) == (7, None, 0.1, "euler")
     o = runner.with_overrides(scenefile.RunSettings(steps=5), t_end=1.0, dt=0.5)
     assert o.n_steps() == 2
+
+
+# -- what an output path may and may not do ------------------------------------------
+FORMAT_SUFFIX = [("npz", ".npz"), ("hdf5", ".h5"), ("vtk", ".vtk")]
+
+
+def tree(root):
+    """Every path under ``root`` with its bytes (directories as None)."""
+    out = {}
+    for d, dirs, files in os.walk(root):
+        for name in dirs:
+            out[os.path.relpath(os.path.join(d, name), root)] = None
+        for name in files:
+            with open(os.path.join(d, name), "rb") as fh:
+                out[os.path.relpath(os.path.join(d, name), root)] = fh.read()
+    return out
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_an_existing_output_is_refused_without_force(tmp_path, fmt, suffix):
+    p = tmp_path / ("a" + suffix)
+    write(fmt, p, k=3)
+    before = tree(tmp_path)
+    with pytest.raises(outputs.OutputRefused, match="exists; pass --force"):
+        outputs.open_writer(fmt, p, N, np.float64)
+    assert tree(tmp_path) == before
+    write(fmt, p, k=2, force=True)
+    assert len(outputs.load(p).t) == 2 and os.listdir(tmp_path) == [p.name]
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_vtk_never_deletes_a_directory_of_user_files(tmp_path, force):
+    p = tmp_path / "mine"
+    p.mkdir()
+    (p / "thesis.tex").write_text("years of work")
+    (p / "sub").mkdir()
+    (p / "sub" / "data.csv").write_text("1,2,3")
+    before = tree(tmp_path)
+    with pytest.raises(outputs.OutputRefused, match="thesis.tex|exists"):
+        write("vtk", p, force=force)
+    assert tree(tmp_path) == before
+
+
+def test_vtk_with_force_keeps_a_user_file_added_to_an_old_output(tmp_path):
+    p = tmp_path / "a.vtk"
+    write("vtk", p, k=3)
+    (p / "notes.txt").write_text("mine")
+    with pytest.raises(outputs.OutputRefused, match="notes.txt"):
+        write("vtk", p, k=2, force=True)
+    assert (p / "notes.txt").read_text() == "mine" and len(outputs.load(p).t) == 3
+
+
+@pytest.mark.parametrize("fmt, suffix", [("npz", ".npz"), ("hdf5", ".h5")])
+def test_a_file_output_naming_a_directory_is_refused_even_with_force(tmp_path, fmt, suffix):
+    p = tmp_path / ("d" + suffix)
+    p.mkdir()
+    (p / "keep").write_text("x")
+    with pytest.raises(outputs.OutputRefused, match="is a directory"):
+        write(fmt, p, force=True)
+    assert (p / "keep").read_text() == "x" and os.listdir(tmp_path) == [p.name]
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_a_missing_directory_is_refused_at_once(tmp_path, fmt, suffix):
+    with pytest.raises(outputs.OutputRefused, match="does not exist; create it first"):
+        outputs.open_writer(fmt, tmp_path / "no" / ("a" + suffix), N, np.float64)
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_an_unwritable_directory_is_refused_at_once(tmp_path, monkeypatch, fmt, suffix):
+    # As root, chmod does not stop writes: inject the EACCES a read-only
+    # directory gives (tests/faults has the real read-only mount).
+    real_open, real_mkdir = os.open, os.mkdir
+
+    def deny(real):
+        def f(path, *a, **k):
+            if str(path).startswith(str(tmp_path)):
+                raise PermissionError(13, "Permission denied", str(path))
+            return real(path, *a, **k)
+        return f
+    monkeypatch.setattr(os, "open", deny(real_open))
+    monkeypatch.setattr(os, "mkdir", deny(real_mkdir))
+    with pytest.raises(outputs.OutputRefused, match="Permission denied"):
+        outputs.open_writer(fmt, tmp_path / ("a" + suffix), N, np.float64)
+    monkeypatch.undo()
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_a_second_writer_is_refused_and_partials_are_unique(tmp_path, fmt, suffix):
+    p = tmp_path / ("a" + suffix)
+    t, x, _ = frames()
+    first = outputs.open_writer(fmt, p, N, np.float64)
+    first.write(t[0], x[0])
+    with pytest.raises(outputs.OutputRefused, match="another fastparticles process is writing"):
+        outputs.open_writer(fmt, p, N, np.float64, force=True)
+    assert os.path.exists(first.tmp)  # the refused writer touched nothing of the first's
+    assert str(os.getpid()) in os.path.basename(first.tmp)
+    first.write(t[1], x[1])
+    first.commit()
+    assert len(outputs.load(p).t) == 2 and os.listdir(tmp_path) == [p.name]
+    # the lock went with the writer: the next one may start
+    write(fmt, p, k=3, force=True)
+    assert len(outputs.load(p).t) == 3
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_an_output_that_appears_meanwhile_is_not_replaced(tmp_path, fmt, suffix):
+    p = tmp_path / ("a" + suffix)
+    t, x, _ = frames()
+    w = outputs.open_writer(fmt, p, N, np.float64)
+    w.write(t[0], x[0])
+    if fmt == "vtk":
+        p.mkdir()
+        (p / "other.txt").write_text("someone else's")
+    else:
+        p.write_text("someone else's")
+    with pytest.raises(outputs.OutputError, match="appeared while the run wrote it") as e:
+        w.commit()
+    mine = p / "other.txt" if fmt == "vtk" else p
+    assert mine.read_text() == "someone else's"
+    kept = str(e.value).rsplit(" at ", 1)[1]  # the run's frames, named in the message
+    assert kept.startswith(str(p) + ".partial-") and os.path.exists(kept)
+    assert sorted(os.listdir(tmp_path)) == sorted([p.name, os.path.basename(kept)])
+
+
+def enospc(*a, **k):
+    raise OSError(28, "No space left on device")
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_a_full_disk_is_an_output_error_and_leaves_nothing(tmp_path, monkeypatch, fmt, suffix):
+    p = tmp_path / ("a" + suffix)
+    t, x, _ = frames()
+    if fmt == "npz":
+        monkeypatch.setattr(np, "savez", enospc)
+    elif fmt == "vtk":
+        monkeypatch.setattr(meshio, "write", enospc)
+    with pytest.raises(outputs.OutputError, match="No space left on device"):
+        with outputs.open_writer(fmt, p, N, np.float64) as w:
+            if fmt == "hdf5":
+                monkeypatch.setattr(w.file, "flush", enospc)
+            for j in range(3):
+                w.write(t[j], x[j])
+    assert os.listdir(tmp_path) == []
+
+
+def test_output_problems_are_found_before_the_run(tmp_path, monkeypatch):
+    path = tmp_path / "c.toml"
+    path.write_text(SCENE)
+
+    def no_run(*a, **k):
+        raise AssertionError("the run started")
+    monkeypatch.setattr(runner, "execute", no_run)
+    (tmp_path / "c.npz").write_text("old")
+    (tmp_path / "d.h5").mkdir()
+    for out, match in [(tmp_path / "missing" / "c.npz", "does not exist"),
+                       (tmp_path / "c.npz", "exists; pass --force"),
+                       (tmp_path / "d.h5", "is a directory")]:
+        with pytest.raises(outputs.OutputRefused, match=match):
+            runner.run_file(path, out)
+    assert (tmp_path / "c.npz").read_text() == "old"
+    assert sorted(os.listdir(tmp_path)) == ["c.npz", "c.toml", "d.h5"]
+
+
+def test_t_end_override_is_used():
+    # t_end different from the file's (steps = 5) and from the default (1 s)
+    s = runner.with_overrides(scenefile.RunSettings(dt=0.01, steps=5), t_end=0.37)
+    assert (s.t_end, s.steps, s.n_steps()) == (0.37, None, 37)
+    s = runner.with_overrides(scenefile.RunSettings(dt=0.01, t_end=2.5), steps=9)
+    assert (s.t_end, s.steps, s.n_steps()) == (None, 9, 9)
+    with pytest.raises(ValueError, match="not both"):
+        runner.with_overrides(scenefile.RunSettings(), t_end=0.5, steps=3)

@@ -9,8 +9,12 @@ so that workers x threads does not exceed the cores of its machine.
 """
 
 import collections
+import ctypes
 import multiprocessing
 import os
+import signal
+import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -23,12 +27,14 @@ __all__ = ["Job", "cores", "plan", "run_job", "run_local", "run_dask", "table", 
 
 @dataclass(frozen=True)
 class Job:
-    """One scene to run: its file, its output, the format, run overrides."""
+    """One scene to run: its file, its output, the format, run overrides, and
+    whether an existing output (one that fastparticles wrote) is replaced."""
 
     scene: str
     out: str
     fmt: str
     overrides: dict = field(default_factory=dict, hash=False)
+    force: bool = False
 
     @property
     def name(self):
@@ -63,8 +69,10 @@ def run_job(job, threads=None):
     where = dict(pid=os.getpid(), threads=used, cache_dir=cache)
     start = time.perf_counter()
     try:
-        _, _, rep = runner.run_file(job.scene, job.out, job.fmt, False, **job.overrides)
-    except (scenefile.SceneFileError, runner.RunFailed, outputs.MissingExtra) as e:
+        _, _, rep = runner.run_file(job.scene, job.out, job.fmt, False, job.force,
+                                    **job.overrides)
+    except (scenefile.SceneFileError, runner.RunFailed, outputs.MissingExtra,
+            outputs.OutputError) as e:
         return _result(job, "failed", str(e).splitlines()[0], wall=time.perf_counter() - start,
                        **where)
     except Exception as e:  # any other error is still this scene's alone
@@ -93,13 +101,18 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
     for p in paths:
         job = Job(os.path.abspath(p), os.path.abspath(
             outputs.output_path(out_dir, os.path.splitext(os.path.basename(p))[0], fmt)),
-            fmt, dict(overrides or {}))
+            fmt, dict(overrides or {}), force)
         try:
             scenefile.load(p)
         except scenefile.SceneFileError as e:
             more = len(e.problems) - 1
             done.append(_result(job, "invalid", e.problems[0] + (
                 f" (and {more} more: fastparticles validate {p})" if more else "")))
+            continue
+        try:  # something in the way that even --force does not replace
+            outputs.check_target(job.out, fmt, force=True)
+        except outputs.OutputRefused as e:
+            done.append(_result(job, "failed", str(e)))
             continue
         if os.path.exists(job.out) and not force:
             done.append(_result(job, "skipped", "output exists (use --force to rerun)"))
@@ -108,9 +121,38 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
     return jobs, done
 
 
+def _exit_when_orphaned(parent):
+    while True:
+        time.sleep(0.25)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _worker_init(threads, parent):
+    """A worker's start: its thread budget, and dying with the batch process.
+
+    A worker whose batch process is gone must not go on running scenes and
+    committing outputs.  On Linux the kernel sends it SIGKILL when the parent
+    dies (PR_SET_PDEATHSIG); everywhere a watchdog thread exits the process
+    when its parent changes.  SIGTERM and SIGINT keep (or get back) their
+    default action, so the worker can be stopped.
+    """
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the death signal was set
+        os._exit(1)
+    threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True,
+                     name="fastparticles-orphan-watch").start()
+    _set_threads(threads)
+
+
 def _pool(workers, threads):
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_set_threads, initargs=(threads,))
+                               initializer=_worker_init, initargs=(threads, os.getpid()))
 
 
 def run_local(jobs, workers, fn=run_job):
@@ -193,13 +235,28 @@ def table(results):
 
 
 def batch(paths, out_dir, fmt="npz", workers=None, scheduler=None, force=False, overrides=None):
-    """Run scene files; returns ``(results, failed)`` in the order of ``paths``."""
-    os.makedirs(out_dir, exist_ok=True)
-    jobs, done = plan(paths, out_dir, fmt, force, overrides)
-    if scheduler:
-        ran = run_dask(jobs, scheduler)
-    else:
-        ran = run_local(jobs, workers or cores())
+    """Run scene files; returns ``(results, failed)`` in the order of ``paths``.
+
+    Raises ``outputs.OutputRefused`` before anything runs when ``out_dir``
+    cannot be created or written, or another batch is writing into it.
+    """
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as e:
+        raise outputs.OutputRefused(f"--out {out_dir}: cannot create the directory: "
+                                    f"{e.strerror or e}") from None
+    if not os.path.isdir(out_dir):
+        raise outputs.OutputRefused(f"--out {out_dir}: is not a directory")
+    # One batch per directory: a second one is refused here, before it runs
+    # anything (each output also has its own lock, against a run beside it).
+    with outputs.lock(os.path.join(out_dir, "fastparticles-batch"),
+                      f"--out {out_dir}: another fastparticles batch is writing into this "
+                      "directory; wait for it to end or choose another --out"):
+        jobs, done = plan(paths, out_dir, fmt, force, overrides)
+        if scheduler:
+            ran = run_dask(jobs, scheduler)
+        else:
+            ran = run_local(jobs, workers or cores())
     order = {os.path.basename(p): i for i, p in enumerate(paths)}
     results = sorted(done + ran, key=lambda r: order[r["scene"]])
     return results, sum(r["status"] in ("failed", "invalid") for r in results)

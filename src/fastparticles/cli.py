@@ -9,7 +9,9 @@ and exits with status 2; a run that fails exits with status 1.
 
 import argparse
 import os
+import re
 import sys
+import warnings
 
 __all__ = ["main"]
 
@@ -86,6 +88,8 @@ def _run_arguments(p):
     p.add_argument("--out", metavar="PATH", help="write the recorded frames here "
                    "(.npz, .h5, or a .vtk directory of .vtu frames plus a .pvd index)")
     _format_option(p)
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing output (only one that fastparticles wrote)")
     _run_options(p)
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
@@ -105,7 +109,7 @@ def _run(args):
     if args.rain is not None:
         raise UsageError("--rain is for the built-in demo; set particle counts in the scene file")
     spec, settings, report = runner.run_file(args.scene, out, args.format, progress,
-                                             **_overrides(args))
+                                             args.force, **_overrides(args))
     print(f"scene {args.scene}: method {settings.method}, dt {settings.dt:g} s, "
           f"record every {settings.every()} steps")
     print("\n".join(report.lines()))
@@ -121,6 +125,9 @@ def _run_demo(args, progress):
     from .scenefile import RunSettings
 
     settings = runner.with_overrides(RunSettings(**DEMO_RUN), **_overrides(args))
+    if args.out is not None:  # before the demo is built and run
+        fmt = outputs.format_for(args.out, args.format)
+        outputs.check_target(args.out, fmt, args.force)
     scene = demo_scene(rain=20_000 if args.rain is None else args.rain)
     print(f"demo scene: {scene.n} particles, method {settings.method}, dt {settings.dt:g} s, "
           f"{settings.n_steps()} steps")
@@ -128,10 +135,9 @@ def _run_demo(args, progress):
     if args.out is None:
         report = runner.execute(scene, settings, None, progress, "demo")
     else:
-        fmt = outputs.format_for(args.out, args.format)
         with outputs.open_writer(fmt, args.out, scene.n, scene.dtype, settings.record_v,
                                  meta={"scene": "demo", "method": settings.method,
-                                       "dt": settings.dt}) as w:
+                                       "dt": settings.dt}, force=args.force) as w:
             report = runner.execute(scene, settings, w, progress, "demo")
     print("\n".join(report.lines()))
     return 0
@@ -272,16 +278,28 @@ def _info(args):
 
 # -- entry point ---------------------------------------------------------------------------
 def _parser():
+    from . import __version__
+
     p = argparse.ArgumentParser(prog="fastparticles",
                                 description="Particle-system simulator with Numba kernels.")
+    p.add_argument("--version", action="version", version=f"fastparticles {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help, arguments, _) in COMMANDS.items():
         arguments(sub.add_parser(name, help=help, description=help))
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning as a command-line user reads it: one line, no source line."""
+    text = " ".join(str(message).split())
+    # The library speaks of its API; here the step is --dt or the file's [run] dt.
+    text = re.sub(r"scene\.stable_dt\('(\w+)'\)", r"the stable step estimate for \1", text)
+    text = re.sub(r"^dt = ", "the time step (--dt or [run] dt) ", text)
+    print(f"warning: {text}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None):
-    from .outputs import MissingExtra
+    from .outputs import MissingExtra, OutputError, OutputRefused
     from .runner import RunFailed
     from .scenefile import SceneFileError
 
@@ -290,12 +308,13 @@ def main(argv=None):
     if args.command is None:
         parser.print_help()
         return 0
+    shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         return COMMANDS[args.command][2](args)
     except (SceneFileError, MissingExtra) as e:
         print(e, file=sys.stderr)
         return 2
-    except (UsageError, ValueError) as e:
+    except (UsageError, ValueError, OutputRefused) as e:
         if os.environ.get("FASTPARTICLES_TRACEBACK"):
             raise
         print(f"fastparticles {args.command}: error: {e}", file=sys.stderr)
@@ -303,9 +322,14 @@ def main(argv=None):
     except RunFailed as e:
         print(f"fastparticles {args.command}: run failed: {e}", file=sys.stderr)
         return 1
+    except OutputError as e:
+        print(f"fastparticles {args.command}: error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

@@ -1,27 +1,53 @@
 """Run outputs: ``npz``, ``hdf5`` (h5py) and ``vtk`` (meshio), written atomically.
 
-Every writer builds its output under ``PATH.partial`` and renames it to
-``PATH`` only when the run has finished, so a failed or interrupted run leaves
-nothing under the final name.  An HDF5 output is appended and flushed at
-every record (in SWMR mode), so ``PATH.partial`` of a run in progress can be
-read, up to its last record, with ``h5py.File(p, "r", swmr=True)``.
+What an output path is promised (see docs/reliability.md):
+
+* An existing output is refused before the run starts unless ``force`` is
+  given; something that is not an output (a directory where a file goes, a
+  directory with files fastparticles did not write) is refused even then.
+  Nothing the run did not create is ever deleted or replaced.
+* Every writer builds its output under a name of its own beside ``PATH``
+  (``PATH.partial-<pid>-<random>``, see :attr:`_Writer.tmp`) and moves it to
+  ``PATH`` only when the run has finished, so a failed or interrupted run
+  leaves nothing under the final name.  A run that is killed (kill -9, power
+  loss) leaves its partial: it is never removed by another run, since only its
+  own writer can know it is abandoned.
+* One writer at a time per output: a lock beside it (``.<name>.lock``, an
+  ``fcntl.flock`` that dies with its process) makes a second writer fail at
+  its start with :class:`OutputRefused`.  Without ``force``, an output that
+  appears under ``PATH`` meanwhile (written by something else) is kept, and
+  the run's frames stay in its partial, named in the error.
+* A write that fails (disk full, I/O error) removes the partial and raises
+  :class:`OutputError`.
+
+An HDF5 output is appended and flushed at every record (in SWMR mode), so the
+partial of a run in progress can be read, up to its last record, with
+``h5py.File(writer.tmp, "r", swmr=True)``.
 
 Every output holds ``t`` (K,) [s] and ``x`` (K, N, 3) [m], ``v`` (K, N, 3)
 [m/s] when asked for, ``springs`` (M, 2) (particle pairs, for pictures) and
 ``meta`` (a JSON text: scene file, method, dt, steps).
 """
 
+import errno
 import json
 import os
+import re
 import shutil
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
-__all__ = ["FORMATS", "MissingExtra", "Result", "format_for", "output_path", "partial_path",
-           "open_writer", "load"]
+try:
+    import fcntl
+except ImportError:  # not on POSIX: no lock, the other promises hold
+    fcntl = None
+
+__all__ = ["FORMATS", "MissingExtra", "OutputError", "OutputRefused", "Result", "format_for",
+           "output_path", "check_target", "lock", "open_writer", "load"]
 
 #: Format name -> file name suffix of its output (``vtk`` is a directory).
 FORMATS = {"npz": ".npz", "hdf5": ".h5", "vtk": ".vtk"}
@@ -31,6 +57,16 @@ _EXTRA = {"hdf5": ("h5py", "hdf5"), "vtk": ("meshio", "vtk")}
 
 class MissingExtra(RuntimeError):
     """An optional library that a format or command needs is not installed."""
+
+
+class OutputError(RuntimeError):
+    """An output could not be written (disk full, I/O error); nothing is left
+    under its final name.  The message names the path and the cause."""
+
+
+class OutputRefused(OutputError):
+    """An output cannot be started: it exists, its directory is missing or not
+    writable, or another process is writing it.  Raised before the run."""
 
 
 def need(module, extra, what):
@@ -60,26 +96,171 @@ def output_path(directory, stem, fmt):
     return os.path.join(directory, stem + FORMATS[fmt])
 
 
-def partial_path(path):
-    """The name an output is built under until it is complete."""
-    return str(path) + ".partial"
+def _why(e):
+    """The cause of an OSError (or an h5py error wrapping one), in words."""
+    if isinstance(e, OSError) and e.strerror:
+        return e.strerror
+    text = str(e)
+    m = re.search(r"errno = (\d+)", text)
+    if m:
+        return os.strerror(int(m.group(1)))
+    return text.splitlines()[0] if text else type(e).__name__
 
 
-def _remove(path):
-    if os.path.isdir(path) and not os.path.islink(path):
-        shutil.rmtree(path)
-    elif os.path.lexists(path):
-        os.remove(path)
+def _vtk_names(stem):
+    """What a vtk output directory holds: frames, the .pvd index, meta.json."""
+    frame = re.compile(re.escape(stem) + r"_\d{5,}\.vtu\Z")
+    return lambda name: bool(frame.match(name)) or name in (stem + ".pvd", "meta.json")
+
+
+def _foreign_files(path):
+    """Entries of the directory ``path`` that a vtk writer of ``path`` would not
+    write (empty when it looks like our output, or is empty)."""
+    ours = _vtk_names(os.path.splitext(os.path.basename(path))[0])
+    return sorted(n for n in os.listdir(path)
+                  if not ours(n) or not os.path.isfile(os.path.join(path, n))
+                  or os.path.islink(os.path.join(path, n)))
+
+
+def check_target(path, fmt, force=False):
+    """Refuse an output ``path`` that the run could not create, before the run.
+
+    Raises :class:`OutputRefused` when the directory of ``path`` is missing or
+    not a directory, when ``path`` exists (unless ``force``), and, even with
+    ``force``, when ``path`` is not something a ``fmt`` writer writes: a
+    directory where a file goes, or a directory holding other files than a
+    vtk output's.
+    """
+    path = str(path)
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        what = "is not a directory" if os.path.lexists(parent) else "does not exist"
+        raise OutputRefused(f"--out {path}: the directory {parent} {what}; create it first")
+    if not os.path.lexists(path):
+        return
+    if fmt == "vtk":
+        if os.path.islink(path) or not os.path.isdir(path):
+            raise OutputRefused(f"--out {path}: exists and is not a vtk output directory; "
+                                "remove it yourself or choose another --out")
+        foreign = _foreign_files(path)
+        if foreign:
+            raise OutputRefused(f"--out {path}: the directory holds files that fastparticles "
+                                f"did not write ({', '.join(foreign[:3])}"
+                                f"{', ...' if len(foreign) > 3 else ''}); it is not replaced, "
+                                "even with --force: choose another --out")
+    elif os.path.isdir(path):
+        raise OutputRefused(f"--out {path}: is a directory; --out names the {fmt} file to "
+                            f"write, e.g. {os.path.join(path, 'run' + FORMATS[fmt])}")
+    if not force:
+        raise OutputRefused(f"--out {path}: exists; pass --force to replace it, or choose "
+                            "another --out")
+
+
+class _Lock:
+    """An exclusive ``flock`` on ``name``, held until :meth:`release`; the
+    kernel drops it when the process dies, so a killed run never blocks the
+    next one.  ``busy`` is the message of the :class:`OutputRefused` raised
+    when another process holds it."""
+
+    def __init__(self, name, busy):
+        self.name, self.fd = name, None
+        if fcntl is None:
+            return
+        while True:
+            try:
+                fd = os.open(name, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+            except OSError as e:
+                raise OutputRefused(f"cannot create {name}: {_why(e)}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                holder = os.read(fd, 32).decode("ascii", "replace").strip()
+                os.close(fd)
+                if e.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                    raise OutputRefused(busy + (f" (pid {holder})" if holder.isdigit() else "")) \
+                        from None
+                raise OutputRefused(f"cannot lock {name}: {_why(e)}") from None
+            # The holder before us removes the file when it is done: a lock on
+            # that removed file would not exclude a third process, so retry.
+            try:
+                now = os.stat(name)
+            except FileNotFoundError:
+                now = None
+            st = os.fstat(fd)
+            if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+
+    def release(self):
+        if self.fd is not None:
+            try:  # unlink while holding it: see __init__
+                os.unlink(self.name)
+            except OSError:
+                pass
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+        return False
+
+
+def lock(path, busy):
+    """Hold the lock of ``path`` (a file ``.<name>.lock`` beside it) while used
+    as a context manager; :class:`OutputRefused` with ``busy`` if it is held."""
+    path = os.path.abspath(str(path))
+    return _Lock(os.path.join(os.path.dirname(path), "." + os.path.basename(path) + ".lock"),
+                 busy)
+
+
+def _umask():
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 class _Writer:
-    def __init__(self, path, n, dtype, record_v, springs, meta):
-        self.path, self.tmp = str(path), partial_path(path)
+    #: The output is a directory (vtk) rather than a file.
+    is_dir = False
+
+    def __init__(self, path, n, dtype, record_v, springs, meta, force=False):
+        self.path, self.force = str(path), force
         self.n, self.dtype, self.record_v = n, np.dtype(dtype), record_v
         self.springs = np.asarray(springs, np.int64).reshape(-1, 2)
         self.meta = json.dumps(meta or {})
         self.frames = 0
-        _remove(self.tmp)  # a leftover of a run that was killed
+        self.tmp = None
+        check_target(self.path, self.fmt, force)
+        self.lock = lock(self.path, f"--out {self.path}: another fastparticles process is "
+                                    "writing it; wait for it to end or choose another --out")
+        try:
+            check_target(self.path, self.fmt, force)  # again, now that it is ours
+            parent = os.path.dirname(os.path.abspath(self.path))
+            prefix = f"{os.path.basename(self.path)}.partial-{os.getpid()}-"
+            try:
+                if self.is_dir:
+                    self.tmp = tempfile.mkdtemp(prefix=prefix, dir=parent)
+                    os.chmod(self.tmp, 0o777 & ~_umask())
+                else:
+                    fd, self.tmp = tempfile.mkstemp(prefix=prefix, dir=parent)
+                    os.fchmod(fd, 0o666 & ~_umask())
+                    os.close(fd)
+            except OSError as e:
+                raise OutputRefused(f"--out {self.path}: cannot create a file in {parent}: "
+                                    f"{_why(e)}") from None
+            self._open()
+        except BaseException:
+            self.abort()
+            raise
+
+    def _open(self):
+        pass
 
     def __enter__(self):
         return self
@@ -91,31 +272,96 @@ class _Writer:
             self.abort()
         return False
 
+    def _failed(self, e, when):
+        """Discard the partial and raise OutputError for ``e`` (raised ``when``)."""
+        self.abort()
+        raise OutputError(f"--out {self.path}: {when} failed: {_why(e)}; nothing was written "
+                          "under that name") from e
+
+    def write(self, t, x, v=None):
+        """Record a frame at time ``t`` [s]: ``x`` (N, 3) [m], ``v`` (N, 3) [m/s]."""
+        try:
+            self._write(t, x, v)
+        except Exception as e:
+            self._failed(e, f"writing frame {self.frames}")
+        self.frames += 1
+
     def abort(self):
-        self._close()
-        _remove(self.tmp)
+        """Drop the partial output (only this writer's own) and the lock."""
+        try:
+            self._close(discard=True)
+        except Exception:
+            pass  # the partial is removed below all the same
+        finally:
+            tmp, self.tmp = self.tmp, None
+            if tmp is not None:
+                if self.is_dir:
+                    shutil.rmtree(tmp, ignore_errors=True)  # our mkdtemp's, and only that
+                else:
+                    try:
+                        os.remove(tmp)
+                    except OSError:
+                        pass
+            self.lock.release()
 
     def commit(self):
-        self._close()
-        os.replace(self.tmp, self.path)
+        """Finish the output and move it to its final name."""
+        if self.tmp is None:
+            raise OutputError(f"--out {self.path}: the writer was closed")
+        try:
+            self._finish()
+            self._close()
+        except Exception as e:
+            self._failed(e, "finishing the output")
+        try:
+            self._publish()
+        finally:
+            self.lock.release()
 
-    def _close(self):
+    def _appeared(self):
+        tmp, self.tmp = self.tmp, None  # the run's frames: kept, the user's
+        raise OutputError(f"--out {self.path}: appeared while the run wrote it (not by "
+                          f"fastparticles) and is kept; this run's output is at {tmp}")
+
+    def _publish(self):
+        if self.force:
+            os.replace(self.tmp, self.path)
+            self.tmp = None
+            return
+        # A hard link fails if the name exists: nothing that appeared meanwhile
+        # is replaced.  Where links are not supported, check, then rename.
+        try:
+            os.link(self.tmp, self.path)
+        except FileExistsError:
+            self._appeared()
+        except OSError:
+            if os.path.lexists(self.path):
+                self._appeared()
+            os.rename(self.tmp, self.path)
+        else:
+            os.remove(self.tmp)
+        self.tmp = None
+
+    def _finish(self):
+        pass
+
+    def _close(self, discard=False):
         pass
 
 
 class _Npz(_Writer):
-    def __init__(self, *args):
-        super().__init__(*args)
+    fmt = "npz"
+
+    def _open(self):
         self.t, self.x, self.v = [], [], []
 
-    def write(self, t, x, v=None):
+    def _write(self, t, x, v=None):
         self.t.append(float(t))
         self.x.append(np.array(x, self.dtype))
         if self.record_v:
             self.v.append(np.array(v, self.dtype))
-        self.frames += 1
 
-    def commit(self):
+    def _finish(self):
         arrays = dict(t=np.array(self.t, np.float64),
                       x=np.array(self.x, self.dtype).reshape(-1, self.n, 3),
                       springs=self.springs, meta=np.array(self.meta))
@@ -125,13 +371,14 @@ class _Npz(_Writer):
             np.savez(fh, **arrays)
             fh.flush()
             os.fsync(fh.fileno())
-        super().commit()
 
 
 class _Hdf5(_Writer):
-    def __init__(self, *args):
-        super().__init__(*args)
+    fmt = "hdf5"
+
+    def _open(self):
         h5py = need("h5py", "hdf5", "--format hdf5")
+        self.file = None
         self.file = f = h5py.File(self.tmp, "w", libver="latest")
         # One frame per chunk (split when a frame is over ~1 MiB), so appending
         # a record writes whole chunks and a reader never sees a torn frame.
@@ -146,42 +393,54 @@ class _Hdf5(_Writer):
         f.attrs["meta"] = self.meta
         f.swmr_mode = True
 
-    def write(self, t, x, v=None):
+    def _write(self, t, x, v=None):
         k = self.frames
         for name, value in (("x", x), ("v", v), ("t", t)):  # t last: it counts the records
             if name in self.sets:
                 ds = self.sets[name]
                 ds.resize(k + 1, axis=0)
                 ds[k] = value
-        self.frames += 1
         self.file.flush()
 
-    def _close(self):
-        if self.file is not None:
-            self.file.close()
-            self.file = None
+    def _finish(self):
+        self.file.flush()  # a full disk fails here, while the file can still be closed
+
+    def _close(self, discard=False):
+        f, self.file = getattr(self, "file", None), None
+        if f is None:
+            return
+        if discard and self.tmp is not None:
+            # After a failed write (ENOSPC) HDF5's close flushes again, fails,
+            # and leaves the file open in the library, which then crashes
+            # (SIGSEGV) when it is closed again, at the latest at exit.  Emptying
+            # our own partial first frees the space that closing needs.
+            try:
+                os.truncate(self.tmp, 0)
+            except OSError:
+                pass
+        f.close()
 
 
 class _Vtk(_Writer):
-    def __init__(self, *args):
-        super().__init__(*args)
+    fmt = "vtk"
+    is_dir = True
+
+    def _open(self):
         self.meshio = need("meshio", "vtk", "--format vtk")
-        os.makedirs(self.tmp)
         self.stem = os.path.splitext(os.path.basename(self.path))[0]
         self.times = []
         self.cells = [("vertex", np.arange(self.n, dtype=np.int64).reshape(-1, 1))]
         if len(self.springs):
             self.cells.append(("line", self.springs))
 
-    def write(self, t, x, v=None):
+    def _write(self, t, x, v=None):
         name = f"{self.stem}_{self.frames:05d}.vtu"
         data = {"velocity": np.asarray(v)} if self.record_v else {}
         mesh = self.meshio.Mesh(np.asarray(x), self.cells if self.n else [], point_data=data)
         self.meshio.write(os.path.join(self.tmp, name), mesh, file_format="vtu")
         self.times.append((float(t), name))
-        self.frames += 1
 
-    def commit(self):
+    def _finish(self):
         # ParaView's time-series index; meshio writes frames but not this.
         root = ET.Element("VTKFile", type="Collection", version="0.1")
         coll = ET.SubElement(root, "Collection")
@@ -191,23 +450,56 @@ class _Vtk(_Writer):
                                    xml_declaration=True, encoding="utf-8")
         with open(os.path.join(self.tmp, "meta.json"), "w") as fh:
             fh.write(self.meta)
-        if os.path.isdir(self.path):  # a directory cannot be renamed over a full one
-            old = self.path + ".old"
-            _remove(old)
-            os.replace(self.path, old)
-            os.replace(self.tmp, self.path)
-            _remove(old)
-        else:
-            super().commit()
+
+    def _publish(self):
+        if not os.path.lexists(self.path):
+            # rename(2) would replace an empty directory that appeared since
+            # this check; it never replaces a non-empty one.
+            os.rename(self.tmp, self.path)
+            self.tmp = None
+            return
+        if not self.force:
+            self._appeared()
+        try:
+            check_target(self.path, "vtk", force=True)  # still only our files?
+        except OutputRefused:
+            self._appeared()
+        # A directory cannot be renamed over a full one: move the old output
+        # into a fresh directory of ours, move the new one in, then delete the
+        # old one's files by name (only those a vtk writer writes).
+        parent = os.path.dirname(os.path.abspath(self.path))
+        old_home = tempfile.mkdtemp(prefix=f"{os.path.basename(self.path)}.old-{os.getpid()}-",
+                                    dir=parent)
+        old = os.path.join(old_home, "old")
+        os.rename(self.path, old)
+        os.rename(self.tmp, self.path)
+        self.tmp = None
+        ours = _vtk_names(self.stem)
+        for name in os.listdir(old):
+            p = os.path.join(old, name)
+            if ours(name) and os.path.isfile(p) and not os.path.islink(p):
+                os.remove(p)
+        try:
+            os.rmdir(old)
+            os.rmdir(old_home)
+        except OSError:  # something else put a file there meanwhile: leave it
+            pass
 
 
 _WRITERS = {"npz": _Npz, "hdf5": _Hdf5, "vtk": _Vtk}
 
 
-def open_writer(fmt, path, n, dtype, record_v=False, springs=(), meta=None):
-    """A writer for ``n`` particles: ``write(t, x, v)`` per frame; use it as a
-    context manager (commits on success, removes the partial output on error)."""
-    return _WRITERS[fmt](path, n, dtype, record_v, springs, meta)
+def open_writer(fmt, path, n, dtype, record_v=False, springs=(), meta=None, force=False):
+    """A writer of ``fmt`` for ``n`` particles at ``path``.
+
+    ``write(t, x, v)`` per frame; use it as a context manager (commits on
+    success, removes its partial output on error).  Raises
+    :class:`OutputRefused` at once when ``path`` cannot be written (see
+    :func:`check_target`; ``force`` replaces an existing output) or another
+    process is writing it; ``write`` and the commit raise :class:`OutputError`
+    when the disk is full or a write fails.
+    """
+    return _WRITERS[fmt](path, n, dtype, record_v, springs, meta, force)
 
 
 @dataclass

@@ -10,6 +10,7 @@ the settings, never on whether a progress bar is shown.
 import dataclasses
 import inspect
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -47,13 +48,29 @@ class Report:
             f"simulated time     {self.t:.6g} s",
             f"wall time          {self.wall:.3f} s (first record interval {self.first_wall:.3f} s:"
             " includes kernel load/compile)",
-            f"particle-steps/s   {self.rate:.4g} (after the first record interval)",
+            f"particle-steps/s   {_rate(self.rate)}",
             f"frames recorded    {self.frames}",
             f"energy start       kinetic {e0[0]:.6g} J, potential {e0[1]:.6g} J, "
             f"total {e0[2]:.6g} J",
             f"energy end         kinetic {e1[0]:.6g} J, potential {e1[1]:.6g} J, "
             f"total {e1[2]:.6g} J",
         ]
+
+
+def _rate(rate):
+    # A run of one record interval (or none) has no steady-state rate to show.
+    if not (rate > 0 and math.isfinite(rate)):
+        return "n/a (the run is too short to measure it)"
+    return f"{rate:.4g} (after the first record interval)"
+
+
+def _for_the_run(message):
+    """An integrator's message, said of the whole run rather than of one call."""
+    message = re.sub(r"between step \d+ and step \d+ of this call \(t = (\S+) \.\. (\S+) s\)",
+                     r"between t = \1 s and t = \2 s", message)
+    message = re.sub(r"The scene is left at the last good state: step \d+, t = \S+ s\. ?", "",
+                     message)
+    return message.replace("this call", "the run")
 
 
 class _NoBar:
@@ -136,7 +153,8 @@ def execute(scene, settings, writer=None, progress=False, desc="run"):
         hint = (f"use a smaller --dt (stable_dt estimate {sdt:.3g} s) or --method implicit_euler"
                 if sdt is not None and 0 < sdt < math.inf else
                 "use a smaller --dt or --method implicit_euler")
-        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {e} ({hint})") from None
+        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {_for_the_run(str(e))} ({hint})") \
+            from None
     finally:
         bar.close()
     end = time.perf_counter()
@@ -153,19 +171,23 @@ def with_overrides(settings, **overrides):
     ``t_end`` and ``steps`` replace each other: giving one drops the file's other.
     """
     values = {k: v for k, v in overrides.items() if v is not None}
+    if "t_end" in values and "steps" in values:
+        raise ValueError("--t-end and --steps: give one of them, not both")
     if "t_end" in values:
         values["steps"] = None
-    if "steps" in values:
+    elif "steps" in values:
         values["t_end"] = None
     return dataclasses.replace(settings, **values)
 
 
-def run_file(path, out=None, fmt=None, progress=False, **overrides):
+def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides):
     """Load, check, build and run the scene file ``path``; write ``out`` if given.
 
     Returns ``(spec, settings, report)``.  Raises ``SceneFileError`` for a
-    bad file (nothing has run), ``RunFailed`` when the run fails (nothing is
-    left under ``out``).
+    bad file and ``outputs.OutputRefused`` for an ``out`` that cannot be
+    written or exists (unless ``force``): nothing has run then.  Raises
+    ``RunFailed`` when the run fails and ``outputs.OutputError`` when writing
+    fails (nothing is left under ``out``).
     """
     from . import outputs, scenefile
 
@@ -173,16 +195,23 @@ def run_file(path, out=None, fmt=None, progress=False, **overrides):
     settings = with_overrides(spec.run, **overrides)
     if out is not None:
         fmt = outputs.format_for(out, fmt)
+        outputs.check_target(out, fmt, force)  # before building: the writer checks again
     try:
         scene, springs = scenefile.build(spec)
     except (ValueError, TypeError) as e:
         raise scenefile.SceneFileError(path, [f"cannot build the scene: {e}"]) from None
     if out is None:
-        return spec, settings, execute(scene, settings, None, progress, spec.stem)
+        try:
+            return spec, settings, execute(scene, settings, None, progress, spec.stem)
+        except RunFailed as e:
+            raise RunFailed(f"{path}: {e}") from None
     meta = {"scene": str(path), "method": settings.method, "dt": settings.dt,
             "steps": settings.n_steps(), "record_every": settings.every(),
             "dtype": spec.scene["dtype"]}
-    with outputs.open_writer(fmt, out, scene.n, scene.dtype, settings.record_v,
-                             springs, meta) as writer:
-        report = execute(scene, settings, writer, progress, spec.stem)
+    try:
+        with outputs.open_writer(fmt, out, scene.n, scene.dtype, settings.record_v,
+                                 springs, meta, force) as writer:
+            report = execute(scene, settings, writer, progress, spec.stem)
+    except RunFailed as e:
+        raise RunFailed(f"{path}: {e}") from None
     return spec, settings, report
