@@ -165,3 +165,133 @@ def test_info():
     assert r.returncode == 0, r.stderr
     for word in ("fastparticles", "numba", "threads", "threading layer", "cache dir", "h5py"):
         assert word in r.stdout
+
+
+# -- new-user basics ----------------------------------------------------------------
+def test_version_and_python_dash_m():
+    from fastparticles import __version__
+
+    r = cli("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"fastparticles {__version__}"
+    r = subprocess.run([sys.executable, "-m", "fastparticles", "--version"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == f"fastparticles {__version__}"
+    r = subprocess.run([sys.executable, "-m", "fastparticles", "validate", "nothing.toml"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "cannot read the file" in r.stderr
+
+
+# -- every override, with values that differ from the file's and the defaults --------
+def test_every_run_override_is_used(chain, tmp_path):
+    # file: symplectic_euler, dt 0.001, t_end 0.05, record_every 10, npz by suffix;
+    # defaults: symplectic_euler, dt 0.001, t_end 1 s
+    out = tmp_path / "o.data"
+    r = cli("run", chain, "--out", out, "--format", "hdf5", "--method", "midpoint",
+            "--dt", 0.004, "--t-end", 0.036, "--record-every", 4)
+    assert r.returncode == 0, r.stderr
+    assert "steps              9" in r.stdout and "(hdf5, 4 frames)" in r.stdout
+    import h5py
+    with h5py.File(out, "r") as f:
+        np.testing.assert_allclose(f["t"][()], [0.0, 0.016, 0.032, 0.036], rtol=1e-12)
+        meta = f.attrs["meta"]
+        assert '"method": "midpoint"' in meta and '"dt": 0.004' in meta
+        assert '"steps": 9' in meta and '"record_every": 4' in meta
+
+
+def test_t_end_and_steps_override_in_either_direction(chain, tmp_path):
+    r = cli("run", chain, "--t-end", 0.023)  # file t_end 0.05, default 1 s
+    assert r.returncode == 0 and "steps              23" in r.stdout, r.stdout + r.stderr
+    stepped = tmp_path / "s.toml"
+    stepped.write_text(CHAIN.replace("t_end = 0.05", "steps = 40"))
+    r = cli("run", stepped, "--t-end", 0.017)
+    assert r.returncode == 0 and "steps              17" in r.stdout, r.stdout + r.stderr
+    r = cli("run", chain, "--t-end", 0.02, "--steps", 3)
+    assert r.returncode == 2 and "not allowed with" in r.stderr
+
+
+def test_every_batch_override_is_used(chain, tmp_path):
+    out = tmp_path / "out"
+    r = cli("batch", chain, "--out", out, "--format", "vtk", "--method", "rk4",
+            "--dt", 0.002, "--t-end", 0.03, "--record-every", 5)
+    assert r.returncode == 0, r.stdout + r.stderr
+    from fastparticles import outputs
+    got = outputs.load(out / "chain.vtk")
+    np.testing.assert_allclose(got.t, [0.0, 0.01, 0.02, 0.03], rtol=1e-12)
+    assert (got.meta["method"], got.meta["dt"], got.meta["steps"]) == ("rk4", 0.002, 15)
+    r = cli("batch", chain, "--out", out, "--format", "hdf5", "--steps", 6)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert outputs.load(out / "chain.h5").meta["steps"] == 6
+
+
+# -- outputs: never delete or replace what the run did not create -------------------
+def test_vtk_out_on_a_users_directory_deletes_nothing(chain, tmp_path):
+    mine = tmp_path / "results"
+    mine.mkdir()
+    (mine / "paper.tex").write_text("do not delete")
+    for extra in ((), ("--force",)):
+        r = cli("run", chain, "--out", mine, "--format", "vtk", *extra)
+        assert r.returncode == 2, r.stdout + r.stderr
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert (mine / "paper.tex").read_text() == "do not delete"
+        assert os.listdir(mine) == ["paper.tex"]
+        assert sorted(os.listdir(tmp_path)) == ["chain.toml", "results"]
+
+
+def test_run_refuses_an_existing_output_unless_force(chain, tmp_path):
+    out = tmp_path / "c.npz"
+    out.write_bytes(b"precious")
+    r = cli("run", chain, "--out", out)
+    assert r.returncode == 2 and "exists; pass --force" in r.stderr
+    assert "steps" not in r.stdout  # refused before the run
+    assert out.read_bytes() == b"precious"
+    r = cli("run", chain, "--out", out, "--force")
+    assert r.returncode == 0, r.stderr
+    with np.load(out) as d:
+        assert d["x"].shape == (6, 6, 3)
+    assert sorted(os.listdir(tmp_path)) == ["c.npz", "chain.toml"]
+
+
+@pytest.mark.parametrize("out, message", [("missing/c.npz", "does not exist; create it first"),
+                                          ("adir.h5", "is a directory"),
+                                          ("adir/x/c.h5", "does not exist")])
+def test_output_problems_are_one_line_before_the_run(chain, tmp_path, out, message):
+    (tmp_path / "adir.h5").mkdir()
+    (tmp_path / "adir").mkdir()
+    r = cli("run", chain, "--out", tmp_path / out)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr and "steps" not in r.stdout
+    assert sorted(os.listdir(tmp_path)) == ["adir", "adir.h5", "chain.toml"]
+    assert os.listdir(tmp_path / "adir") == [] and os.listdir(tmp_path / "adir.h5") == []
+
+
+# -- messages speak of the scene file and options --------------------------------------
+def test_stability_warning_is_one_line_about_options(chain, tmp_path):
+    p = tmp_path / "stiff.toml"
+    p.write_text(CHAIN.replace("ks = 100.0", "ks = 1e7").replace("t_end = 0.05", "steps = 4"))
+    r = cli("run", p)
+    warn = [ln for ln in r.stderr.splitlines() if "stable" in ln]
+    assert len(warn) == 1 and warn[0].startswith("warning: "), r.stderr
+    assert "--dt" in warn[0]
+    for internal in ("runner.py", "scene.run", "scene.stable_dt", "StabilityWarning",
+                     'method="'):
+        assert internal not in r.stderr
+
+
+def test_a_failed_run_names_the_scene_file_not_the_call(tmp_path):
+    p = tmp_path / "b.toml"
+    p.write_text(CHAIN.replace("ks = 100.0", "ks = 1e6").replace("dt = 0.001", "dt = 0.05")
+                 .replace("t_end = 0.05", "t_end = 20.0"))
+    r = cli("run", p)
+    assert r.returncode == 1
+    assert str(p) in r.stderr and "this call" not in r.stderr
+    assert "of the call" not in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_very_short_run_prints_no_nan_rate(chain):
+    r = cli("run", chain, "--steps", 5)  # one record interval (file: every 10 steps)
+    assert r.returncode == 0, r.stderr
+    rate = [ln for ln in r.stdout.splitlines() if ln.startswith("particle-steps/s")]
+    assert len(rate) == 1 and "n/a" in rate[0] and "nan" not in r.stdout
+    r = cli("run", chain, "--steps", 0)
+    assert r.returncode == 0 and "nan" not in r.stdout, r.stdout + r.stderr

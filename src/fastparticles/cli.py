@@ -295,6 +295,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     # The library speaks of its API; here the step is --dt or the file's [run] dt.
     text = re.sub(r"scene\.stable_dt\('(\w+)'\)", r"the stable step estimate for \1", text)
     text = re.sub(r"^dt = ", "the time step (--dt or [run] dt) ", text)
+    text = re.sub(r'method="(\w+)"', r"--method \1", text)
     print(f"warning: {text}", file=sys.stderr if file is None else file)
 
 

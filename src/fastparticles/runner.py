@@ -70,6 +70,7 @@ def _for_the_run(message):
                      r"between t = \1 s and t = \2 s", message)
     message = re.sub(r"The scene is left at the last good state: step \d+, t = \S+ s\. ?", "",
                      message)
+    message = re.sub(r'method="(\w+)"', r"--method \1", message)
     return message.replace("this call", "the run")
 
 
