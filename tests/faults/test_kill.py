@@ -1,0 +1,60 @@
+"""kill -9 in the middle of a run, for every output format."""
+
+import os
+import signal
+
+import pytest
+
+from fastparticles import outputs
+
+from faultkit import cli, kill, partials, scene, start, tree, wait_for
+
+pytestmark = pytest.mark.faults
+
+FORMATS = [("npz", "r.npz"), ("hdf5", "r.h5"), ("vtk", "r.vtk")]
+
+
+def progressed(fmt, directory, name):
+    """True once the run has written frames into its partial (npz keeps its
+    frames in memory: there the partial merely exists)."""
+    ps = partials(directory, name)
+    if len(ps) != 1:
+        return False
+    p = os.path.join(directory, ps[0])
+    if fmt == "vtk":
+        return len(os.listdir(p)) >= 3
+    if fmt == "hdf5":
+        return os.path.getsize(p) > 200_000
+    return True
+
+
+@pytest.mark.parametrize("fmt, name", FORMATS)
+def test_kill_9_mid_run_leaves_nothing_under_the_final_name(tmp_path, reap, fmt, name):
+    (tmp_path / "s.toml").write_text(scene(n=5000))
+    user = tmp_path / "user.txt"
+    user.write_text("the user's own file")
+    out = tmp_path / name
+    proc = start("run", tmp_path / "s.toml", "--out", out)
+    reap.append(proc)
+    wait_for(lambda: progressed(fmt, tmp_path, name), what="frames in the partial", proc=proc)
+    before = tree(tmp_path / partials(tmp_path, name)[0]) if fmt == "vtk" else None
+    kill(proc)
+    assert proc.wait(timeout=30) == -signal.SIGKILL
+    assert not os.path.lexists(out)
+    assert user.read_text() == "the user's own file"
+    # Left: the killed run's partial (its pid in the name, documented) and its
+    # lock file, which holds no lock now that the process is gone.
+    left = partials(tmp_path, name)
+    assert len(left) == 1 and left[0].startswith(f"{name}.partial-{proc.pid}-")
+    assert sorted(os.listdir(tmp_path)) == sorted(["s.toml", "user.txt", left[0],
+                                                   f".{name}.lock"])
+    # The next run is not blocked by the dead one, and leaves its partial alone.
+    (tmp_path / "short.toml").write_text(scene(n=50, steps=20, every=5))
+    rc, _, err = cli("run", tmp_path / "short.toml", "--out", out)
+    assert rc == 0, err
+    assert len(outputs.load(out).t) == 5
+    assert partials(tmp_path, name) == left
+    if fmt == "vtk":
+        assert tree(tmp_path / left[0]) == before
+    assert sorted(os.listdir(tmp_path)) == sorted(["s.toml", "short.toml", "user.txt",
+                                                   left[0], name])
