@@ -208,3 +208,52 @@ def test_dask_workers_split_the_cores_and_share_the_cache(scenes, tmp_path, dask
     assert {r["cache_dir"] for r in results} == {numba.config.CACHE_DIR or "(next to the kernels)"}
     # two one-thread Dask workers on this machine: each scene gets cores // 2 threads
     assert all(r["threads"] == max(1, batch.cores() // 2) for r in results)
+
+
+def worker_signals(job, threads=None):
+    """A job function that reports how its worker process is set up."""
+    import ctypes
+    import signal
+    import threading
+
+    sig = ctypes.c_int(-1)
+    ctypes.CDLL(None, use_errno=True).prctl(2, ctypes.byref(sig))  # PR_GET_PDEATHSIG
+    return dict(batch._result(job, "ok", ""), pdeathsig=sig.value,
+                sigterm=signal.getsignal(signal.SIGTERM) == signal.SIG_DFL,
+                watch=any(t.name == "fastparticles-orphan-watch" for t in threading.enumerate()))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl is Linux's")
+def test_workers_are_set_to_die_with_the_batch(scenes, tmp_path):
+    import signal
+    results = batch.run_local(jobs_for(scenes, tmp_path, ["a.toml"]), workers=1,
+                              fn=worker_signals)
+    assert results[0]["pdeathsig"] == signal.SIGKILL
+    assert results[0]["sigterm"] and results[0]["watch"]
+
+
+def test_outputs_in_the_way_fail_their_scene_and_are_kept(scenes, tmp_path):
+    out = tmp_path / "out"
+    (out / "a.npz").mkdir(parents=True)  # a directory where a's file goes
+    (out / "a.npz" / "keep.txt").write_text("mine")
+    r = cli("batch", scenes / "a.toml", scenes / "b.toml", "--out", out, "--force")
+    assert r.returncode == 1, r.stdout + r.stderr
+    lines = {ln.split()[0]: ln for ln in r.stdout.splitlines()[1:]}
+    assert "failed" in lines["a.toml"] and "is a directory" in lines["a.toml"]
+    assert lines["b.toml"].split()[1] == "ok"
+    assert (out / "a.npz" / "keep.txt").read_text() == "mine"
+    assert sorted(os.listdir(out)) == ["a.npz", "b.npz"]
+    vtk = tmp_path / "vtk"
+    (vtk / "b.vtk").mkdir(parents=True)
+    (vtk / "b.vtk" / "keep.txt").write_text("mine")
+    r = cli("batch", scenes / "b.toml", "--out", vtk, "--format", "vtk", "--force")
+    assert r.returncode == 1 and "keep.txt" in r.stdout, r.stdout + r.stderr
+    assert os.listdir(vtk / "b.vtk") == ["keep.txt"]
+
+
+def test_an_out_that_is_a_file_is_refused(scenes, tmp_path):
+    f = tmp_path / "out"
+    f.write_text("not a directory")
+    r = cli("batch", scenes / "a.toml", "--out", f)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and f.read_text() == "not a directory"
