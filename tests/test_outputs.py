@@ -382,3 +382,18 @@ def test_t_end_override_is_used():
     assert (s.t_end, s.steps, s.n_steps()) == (None, 9, 9)
     with pytest.raises(ValueError, match="not both"):
         runner.with_overrides(scenefile.RunSettings(), t_end=0.5, steps=3)
+
+
+def test_with_force_a_directory_that_appears_meanwhile_is_not_replaced(tmp_path):
+    p = tmp_path / "a.npz"
+    t, x, _ = frames()
+    w = outputs.open_writer("npz", p, N, np.float64, force=True)
+    w.write(t[0], x[0])
+    p.mkdir()
+    (p / "keep").write_text("x")
+    with pytest.raises(outputs.OutputError, match="cannot move the output into place") as e:
+        w.commit()
+    assert (p / "keep").read_text() == "x"
+    kept = str(e.value).rsplit(" at ", 1)[1]  # the run's frames, named in the message
+    with np.load(kept) as d:
+        np.testing.assert_array_equal(d["x"], x[:1])

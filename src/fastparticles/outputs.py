@@ -315,6 +315,11 @@ class _Writer:
             self._failed(e, "finishing the output")
         try:
             self._publish()
+        except OSError as e:  # e.g. a directory appeared under the name meanwhile
+            tmp, self.tmp = self.tmp, None
+            raise OutputError(f"--out {self.path}: cannot move the output into place: "
+                              f"{_why(e)}" + (f"; this run's output is at {tmp}" if tmp else "")
+                              ) from e
         finally:
             self.lock.release()
 
