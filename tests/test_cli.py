@@ -212,10 +212,11 @@ def test_t_end_and_steps_override_in_either_direction(chain, tmp_path):
 def test_every_batch_override_is_used(chain, tmp_path):
     out = tmp_path / "out"
     r = cli("batch", chain, "--out", out, "--format", "vtk", "--method", "rk4",
-            "--dt", 0.002, "--t-end", 0.03, "--record-every", 5)
+            "--dt", 0.002, "--t-end", 0.03, "--record-every", 5, "--record-v")
     assert r.returncode == 0, r.stdout + r.stderr
     from fastparticles import outputs
     got = outputs.load(out / "chain.vtk")
+    assert got.v is not None and got.v.shape == (4, 6, 3)
     np.testing.assert_allclose(got.t, [0.0, 0.01, 0.02, 0.03], rtol=1e-12)
     assert (got.meta["method"], got.meta["dt"], got.meta["steps"]) == ("rk4", 0.002, 15)
     r = cli("batch", chain, "--out", out, "--format", "hdf5", "--steps", 6)

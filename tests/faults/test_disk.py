@@ -39,11 +39,11 @@ def test_a_read_only_directory_is_refused_before_the_run(tmp_path, mount_tmpfs):
     else:
         pytest.skip("the read-only mount can still be written")
     (tmp_path / "s.toml").write_text(scene(n=50, steps=20, every=5))
-    for name in ("r.npz", "r.h5", "r.vtk"):
-        rc, out, err = cli("run", tmp_path / "s.toml", "--out", disk / name)
-        assert rc == 2, (rc, out, err)
-        assert "Read-only file system" in err and len(err.strip().splitlines()) == 1
-        assert "Traceback" not in err and "steps" not in out  # before the run
+    # (one format: the lock beside the output is the first file every writer makes)
+    rc, out, err = cli("run", tmp_path / "s.toml", "--out", disk / "r.h5")
+    assert rc == 2, (rc, out, err)
+    assert "Read-only file system" in err and len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err and "steps" not in out  # before the run
     rc, out, err = cli("batch", tmp_path / "s.toml", "--out", disk / "sub")
     assert rc == 2 and "Read-only file system" in err and "Traceback" not in err, err
     rc, out, err = cli("batch", tmp_path / "s.toml", "--out", disk)

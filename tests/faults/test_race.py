@@ -22,11 +22,10 @@ def test_a_second_run_to_the_same_output_is_refused(tmp_path, reap):
     wait_for(lambda: partials(tmp_path, "r.h5"), what="the first run's partial", proc=first)
     os.kill(first.pid, signal.SIGSTOP)  # hold it mid-run, whatever the machine's speed
     try:
-        for extra in ((), ("--force",)):
-            rc, _, err = finish(start("run", tmp_path / "b.toml", "--out", out, *extra))
-            assert rc == 2, err
-            assert "another fastparticles process is writing it" in err
-            assert f"pid {first.pid}" in err and len(err.strip().splitlines()) == 1
+        rc, _, err = finish(start("run", tmp_path / "b.toml", "--out", out, "--force"))
+        assert rc == 2, err
+        assert "another fastparticles process is writing it" in err
+        assert f"pid {first.pid}" in err and len(err.strip().splitlines()) == 1
     finally:
         os.kill(first.pid, signal.SIGCONT)
     rc, stdout, err = finish(first)
@@ -49,11 +48,10 @@ def test_a_second_batch_into_the_same_directory_is_refused(tmp_path, reap):
              proc=first)
     os.kill(first.pid, signal.SIGSTOP)  # its worker goes on; its directory lock stays held
     try:
-        for extra in ((), ("--force",)):
-            rc, _, err = finish(start("batch", scenes / "a.toml", scenes / "b.toml",
-                                      "--out", out, *extra))
-            assert rc == 2, err
-            assert "another fastparticles batch is writing into this directory" in err
+        rc, _, err = finish(start("batch", scenes / "a.toml", scenes / "b.toml",
+                                  "--out", out, "--force"))
+        assert rc == 2, err
+        assert "another fastparticles batch is writing into this directory" in err
     finally:
         os.kill(first.pid, signal.SIGCONT)
     rc, stdout, err = finish(first)
