@@ -397,3 +397,22 @@ def test_with_force_a_directory_that_appears_meanwhile_is_not_replaced(tmp_path)
     kept = str(e.value).rsplit(" at ", 1)[1]  # the run's frames, named in the message
     with np.load(kept) as d:
         np.testing.assert_array_equal(d["x"], x[:1])
+
+
+def test_remove_abandoned_removes_only_the_named_writers_partials(tmp_path):
+    p = tmp_path / "a.vtk"
+    dead = tmp_path / "a.vtk.partial-4242-abc_12"
+    dead.mkdir()
+    (dead / "a_00000.vtu").write_text("frame")
+    (tmp_path / "a.vtk.partial-4343-xyz").mkdir()  # another writer's
+    (tmp_path / "b.vtk.partial-4242-abc").mkdir()  # another output's
+    (tmp_path / "a.vtk.partial-4242-abc.txt").write_text("not our pattern")
+    with outputs.lock(p, "busy"):  # a writer is active: nothing is touched
+        assert outputs.remove_abandoned(p, {4242}) == []
+    assert outputs.remove_abandoned(p, {4242}) == [dead.name]
+    assert sorted(os.listdir(tmp_path)) == ["a.vtk.partial-4242-abc.txt",
+                                            "a.vtk.partial-4343-xyz", "b.vtk.partial-4242-abc"]
+    user = tmp_path / "a.vtk.partial-4343-xyz" / "mine.txt"
+    user.write_text("x")
+    assert outputs.remove_abandoned(p, {4343}) == []  # a file we did not write: kept
+    assert user.read_text() == "x"

@@ -161,6 +161,8 @@ def run_local(jobs, workers, fn=run_job):
     A scene that kills its worker process (a crash, the out-of-memory killer)
     breaks the pool for the scenes running beside it: those are rerun each in
     a fresh process of its own, so the failure is pinned on the right scene.
+    The partial outputs of the dead workers are removed (this process started
+    and joined them, so it knows they are abandoned).
     """
     if not jobs:
         return []
@@ -169,6 +171,7 @@ def run_local(jobs, workers, fn=run_job):
     results, broken = [], []
     with _pool(workers, threads) as ex:
         futures = {ex.submit(fn, job, threads): job for job in jobs}
+        pids = _pids(ex)
         for fut in as_completed(futures):
             try:
                 results.append(fut.result())
@@ -177,13 +180,24 @@ def run_local(jobs, workers, fn=run_job):
             except Exception as e:  # e.g. a result that cannot be sent back
                 results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
     for job in broken:
+        outputs.remove_abandoned(job.out, pids)
         with _pool(1, threads) as ex:
             try:
-                results.append(ex.submit(fn, job, threads).result())
+                fut = ex.submit(fn, job, threads)
+                pids = _pids(ex)
+                results.append(fut.result())
             except BrokenProcessPool:
                 results.append(_result(job, "failed", "the worker process died (crash or out "
                                                       "of memory)"))
+            else:
+                pids = set()
+        outputs.remove_abandoned(job.out, pids)
     return results
+
+
+def _pids(ex):
+    """The worker processes of the pool ``ex`` (all started once jobs are in)."""
+    return set(getattr(ex, "_processes", None) or ())
 
 
 def _dask_task(fn, job, dask_threads_per_host):

@@ -47,7 +47,7 @@ except ImportError:  # not on POSIX: no lock, the other promises hold
     fcntl = None
 
 __all__ = ["FORMATS", "MissingExtra", "OutputError", "OutputRefused", "Result", "format_for",
-           "output_path", "check_target", "lock", "open_writer", "load"]
+           "output_path", "check_target", "lock", "open_writer", "remove_abandoned", "load"]
 
 #: Format name -> file name suffix of its output (``vtk`` is a directory).
 FORMATS = {"npz": ".npz", "hdf5": ".h5", "vtk": ".vtk"}
@@ -154,6 +154,44 @@ def check_target(path, fmt, force=False):
     if not force:
         raise OutputRefused(f"--out {path}: exists; pass --force to replace it, or choose "
                             "another --out")
+
+
+def remove_abandoned(path, pids):
+    """Remove the partial outputs of ``path`` written by the processes ``pids``.
+
+    Only for a caller that knows those processes have exited (a batch, of the
+    workers it started and joined): their partials are then abandoned for
+    sure.  Takes the lock of ``path`` first, so no writer is active on it;
+    does nothing if one is.  A vtk partial loses only the files a vtk writer
+    writes (then the directory, if that empties it).  Returns the names removed.
+    """
+    path = os.path.abspath(str(path))
+    parent, base = os.path.split(path)
+    mine = re.compile(re.escape(base) + r"\.partial-(\d+)-[A-Za-z0-9_]+\Z")
+    ours = _vtk_names(os.path.splitext(base)[0])
+    removed = []
+    try:
+        held = lock(path, "busy")
+    except OutputRefused:
+        return removed
+    with held:
+        for name in os.listdir(parent):
+            m = mine.match(name)
+            if not m or int(m.group(1)) not in pids:
+                continue
+            p = os.path.join(parent, name)
+            try:
+                if os.path.isdir(p) and not os.path.islink(p):
+                    for f in os.listdir(p):
+                        if ours(f) and os.path.isfile(os.path.join(p, f)):
+                            os.remove(os.path.join(p, f))
+                    os.rmdir(p)
+                else:
+                    os.remove(p)
+                removed.append(name)
+            except OSError:
+                pass
+    return removed
 
 
 class _Lock:
