@@ -124,11 +124,15 @@ def test_workers_keep_sigterm(tmp_path, reap):
     while alive(worker) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not alive(worker), "the worker ignored SIGTERM"
-    # (the batch reruns the scene in a fresh worker, as after a crash); SIGTERM
-    # ends the batch, and its new worker with it
-    wait_for(lambda: len(partials(out, "a.npz")) == 2, what="the rerun", proc=batch)
-    rerun = next(int(n.split("-")[1]) for n in partials(out, "a.npz")
-                 if n.split("-")[1] != str(worker))
+    # The batch reruns the scene in a fresh worker, as after a crash, and
+    # removes the dead worker's partial; SIGTERM ends the batch, and its new
+    # worker with it.
+    def rerun_pids():
+        return [int(n.split("-")[1]) for n in partials(out, "a.npz")
+                if n.split("-")[1] != str(worker)]
+    wait_for(rerun_pids, what="the rerun", proc=batch)
+    assert all(n.split("-")[1] != str(worker) for n in partials(out, "a.npz"))
+    rerun = rerun_pids()[0]
     kill(batch, signal.SIGTERM)
     assert batch.wait(timeout=30) == -signal.SIGTERM
     deadline = time.monotonic() + 5
