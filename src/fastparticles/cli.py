@@ -150,12 +150,12 @@ def _validate_arguments(p):
 
 @subcommand("validate", "check scene files without running them", _validate_arguments)
 def _validate(args):
-    from .scenefile import SceneFileError, load
+    from .scenefile import SceneFileError, check
 
     bad = 0
     for path in args.scenes:
         try:
-            spec = load(path)
+            spec = check(path)  # builds the scene too: says ok only where run builds
         except SceneFileError as e:
             print(e, file=sys.stderr)
             bad += 1

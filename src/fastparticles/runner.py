@@ -199,6 +199,8 @@ def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides)
         outputs.check_target(out, fmt, force)  # before building: the writer checks again
     try:
         scene, springs = scenefile.build(spec)
+    except scenefile.SceneFileError:
+        raise  # already names the file and the block
     except (ValueError, TypeError) as e:
         raise scenefile.SceneFileError(path, [f"cannot build the scene: {e}"]) from None
     if out is None:
