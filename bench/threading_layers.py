@@ -18,7 +18,7 @@ is printed so that the noise of a shared machine can be judged.
 thread spins ``GOMP_SPINCOUNT`` = 300000 times before it sleeps).  It is set
 here through ``GOMP_SPINCOUNT=300000``, libgomp's documented default, because
 fastparticles fills in ``OMP_WAIT_POLICY=PASSIVE`` when neither variable is
-set.  "default" is whatever fastparticles picks with nothing set.
+set.  What fastparticles picks with nothing set is printed first.
 """
 
 import argparse
@@ -37,7 +37,7 @@ SCENES = [
     ("cloth", 100_000, "symplectic_euler", 1e-4, 10),
     ("demo", 21_600, "symplectic_euler", 1e-3, 100),
 ]
-CALLS = 7  # timed calls per scene and process (after one untimed call)
+CALLS = 5  # timed calls per scene and process (after one untimed call)
 
 # libgomp / Numba variables the configurations set; all others are inherited.
 CONTROLLED = ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT",
@@ -46,7 +46,6 @@ CONFIGS = {
     "omp spin": {"NUMBA_THREADING_LAYER": "omp", "GOMP_SPINCOUNT": "300000"},
     "omp passive": {"NUMBA_THREADING_LAYER": "omp", "OMP_WAIT_POLICY": "PASSIVE"},
     "workqueue": {"NUMBA_THREADING_LAYER": "workqueue"},
-    "default": {},
 }
 BUSY = 2           # busy-loop processes of the loaded sweep
 BUSY_LIFE = 600.0  # [s] each ends by itself after this, should the parent die
@@ -73,12 +72,13 @@ def worker():
         out[f"{name} {n}"] = statistics.median(times)
     out["layer"] = numba.threading_layer()
     out["threads"] = numba.get_num_threads()
+    out["wait"] = os.environ.get("OMP_WAIT_POLICY", "unset")
     print(json.dumps(out))
 
 
 def run_config(config, threads, timeout):
     env = {k: v for k, v in os.environ.items() if k not in CONTROLLED}
-    env.update(CONFIGS[config], NUMBA_NUM_THREADS=str(threads))
+    env.update(CONFIGS.get(config, {}), NUMBA_NUM_THREADS=str(threads))
     res = subprocess.run([sys.executable, "-m", "bench.threading_layers", "--worker"],
                          env=env, capture_output=True, text=True, timeout=timeout,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -172,9 +172,12 @@ def main(argv=None):
     except ImportError:
         print("tbb: not installed, not measured")
     t0 = time.time()
-    run_config("default", 2, timeout=1800)  # compile or load the cache once
+    # compile or load the cache once; show what fastparticles picks by itself
+    default = run_config(None, 2, timeout=1800)
+    print(f"fastparticles default: {default['layer']} layer, OMP_WAIT_POLICY="
+          f"{default['wait']}, {default['threads']} threads", flush=True)
     deadline = t0 + args.budget
-    per_load = (deadline - time.time()) / 2
+    per_load = 0.4 * (deadline - time.time())  # the loaded sweep is the slower
     results = {}
     print("quiet sweep (the machine as it is) ...", flush=True)
     results["quiet"] = sweep(configs, args.reps, 300, time.time() + per_load)

@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+import fastparticles as fp
+
 SCRIPT = r"""
 import hashlib, sys
 import numpy as np
@@ -70,3 +72,142 @@ def test_one_and_two_threads_same_bits():
     two = run(2)
     assert len(one) >= 2 * (len(__import__('fastparticles').methods()) + 1)
     assert one == two
+
+
+# -- what is reported, and where each setting comes from ---------------------------
+# Each case runs in a fresh process: the variables only act before Numba and
+# the OpenMP runtime load.  Every value used differs from the default (2 cores
+# here: 1 thread; the default wait policy is PASSIVE: ACTIVE is set).
+
+PROBE = r"""
+import json, os, sys
+pre = sys.argv[1]
+if pre == "numba-first":           # the user loaded numba and launched threads first
+    import numba, numpy as np
+    @numba.njit(parallel=True)
+    def f(a):
+        for i in numba.prange(a.size):
+            a[i] += 1.0
+    f(np.zeros(4))
+import numba
+import fastparticles as fp
+from fastparticles import cli, threads
+info = threads.thread_info()
+info["numba_threads"] = numba.get_num_threads()
+info["env_wait"] = os.environ.get("OMP_WAIT_POLICY")
+print(json.dumps(info))
+cli.main(["info"])
+"""
+
+CLEAN = ("NUMBA_NUM_THREADS", "FASTPARTICLES_THREADS", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT",
+         "KMP_BLOCKTIME", "NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY")
+
+
+def probe(pre="", **env):
+    e = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    e.update(env)
+    res = subprocess.run([sys.executable, "-c", PROBE, pre], env=e, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    first, rest = res.stdout.split("\n", 1)
+    return __import__("json").loads(first), rest
+
+
+def info_value(text, key):
+    line = next(line for line in text.splitlines() if line.startswith(key + " "))
+    return line[len(key) + 1:]
+
+
+def test_info_shows_this_process_thread_count(capsys):
+    import numba
+
+    from fastparticles import cli
+
+    assert cli.main(["info"]) == 0
+    out = capsys.readouterr().out
+    assert info_value(out, "threads").split()[0] == str(numba.get_num_threads())
+    for word in ("NUMBA_NUM_THREADS", "FASTPARTICLES_THREADS", "OMP_WAIT_POLICY",
+                 "NUMBA_THREADING_LAYER"):
+        assert word in out  # how to change each setting
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="1 is the default on 1 core")
+@pytest.mark.parametrize("var", ["NUMBA_NUM_THREADS", "FASTPARTICLES_THREADS"])
+def test_thread_count_from_the_environment(var):
+    info, out = probe(**{var: "1"})
+    assert info["threads"] == info["numba_threads"] == 1
+    assert info_value(out, "threads").split()[0] == "1"
+    default, out = probe()
+    assert default["threads"] == len(os.sched_getaffinity(0))
+    assert info_value(out, "threads").split()[0] == str(default["threads"])
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "two", "1.5"])
+def test_bad_fastparticles_threads_is_a_clear_error(bad):
+    e = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    e["FASTPARTICLES_THREADS"] = bad
+    res = subprocess.run([sys.executable, "-c", "import fastparticles"], env=e,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0
+    assert "ValueError: FASTPARTICLES_THREADS" in res.stderr
+
+
+def test_wait_policy_filled_in_only_when_unset():
+    info, out = probe()
+    assert info["env_wait"] == "PASSIVE" == info["wait_policy"]
+    assert info["set_by_fastparticles"] == {"OMP_WAIT_POLICY": "PASSIVE"}
+    assert "PASSIVE (set by fastparticles" in info_value(out, "wait policy")
+    user, out = probe(OMP_WAIT_POLICY="ACTIVE")
+    assert user["env_wait"] == "ACTIVE" == user["wait_policy"]
+    assert user["set_by_fastparticles"] == {}
+    assert "ACTIVE (from the environment" in info_value(out, "wait policy")
+    spin, _ = probe(GOMP_SPINCOUNT="1000")  # a libgomp setting the user chose
+    assert spin["env_wait"] is None and spin["set_by_fastparticles"] == {}
+
+
+def test_numba_loaded_first_is_reported_not_fatal():
+    info, out = probe("numba-first")
+    assert info["threads"] == info["numba_threads"]
+    assert info["set_by_fastparticles"] == {}
+    assert info["notes"] and "before fastparticles" in info["notes"][0]
+    assert "before fastparticles" in out
+
+
+def test_set_threads_validates_and_returns_the_old_count():
+    import numba
+
+    pool = numba.config.NUMBA_NUM_THREADS
+    old = numba.get_num_threads()
+    for bad, err in ((0, ValueError), (pool + 1, ValueError), (1.0, TypeError),
+                     (True, TypeError), ("1", TypeError)):
+        with pytest.raises(err, match="set_threads"):
+            fp.set_threads(bad)
+        assert numba.get_num_threads() == old
+    try:
+        assert fp.set_threads(1) == old
+        assert numba.get_num_threads() == fp.get_threads() == 1
+    finally:
+        numba.set_num_threads(old)
+
+
+def test_run_report_names_the_threads():
+    import numba
+
+    from fastparticles import runner
+
+    rep = runner.Report(particles=1, steps=1, t=0.1, wall=0.1, first_wall=0.1, rate=1.0,
+                        energy_start=(0.0, 0.0, 0.0), energy_end=(0.0, 0.0, 0.0), frames=1)
+    line = next(l for l in rep.lines() if l.startswith("threads"))
+    assert line.split()[1] == str(numba.get_num_threads())
+    assert "NUMBA_NUM_THREADS" in line and "layer" in line
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="1 is the default on 1 core")
+def test_run_report_in_a_one_thread_process():
+    e = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    e["NUMBA_NUM_THREADS"] = "1"
+    res = subprocess.run([sys.executable, "-m", "fastparticles.cli", "run", "--rain", "0",
+                          "--steps", "3"], env=e, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    line = next(l for l in res.stdout.splitlines() if l.startswith("threads"))
+    assert line.split()[1] == "1"

@@ -3,7 +3,9 @@
 Every kernel is compiled with ``cache=True`` so a fresh process loads machine
 code from disk instead of compiling.  Where the installed package directory is
 read-only, Numba's cache goes to a per-user directory (``NUMBA_CACHE_DIR``),
-set here before Numba is imported.
+set here before Numba is imported.  So are the threading defaults: waiting
+threads sleep (``OMP_WAIT_POLICY=PASSIVE``) unless the user chose otherwise,
+and ``FASTPARTICLES_THREADS`` sets the thread count (``docs/threads.md``).
 """
 
 import os
@@ -29,7 +31,81 @@ if _dir is not None:
         _cfg.CACHE_DIR = _dir
     os.environ["NUMBA_CACHE_DIR"] = _dir
 
+
+# -- threads -----------------------------------------------------------------------
+# Set before Numba (and through it the OpenMP runtime) loads: both read these
+# variables once.  A value the user set is never changed.  docs/threads.md has
+# the measurements behind the defaults.
+
+#: Variables fastparticles filled in, name -> value (for ``fastparticles info``).
+ENV_SET = {}
+#: Settings that came too late to take effect (for ``fastparticles info``).
+ENV_NOTES = []
+
+
+def _openmp_loaded():
+    # An OpenMP runtime reads OMP_WAIT_POLICY once, when it is loaded (by
+    # Numba's first parallel launch, or by another library).
+    try:
+        with open("/proc/self/maps") as f:
+            maps = f.read()
+    except OSError:
+        return False
+    return any(lib in maps for lib in ("libgomp", "libiomp", "libomp."))
+
+
+def _wait_policy_default():
+    # A thread of the libgomp default spins ~300000 times before it sleeps:
+    # on a machine shared with other work it burns the core the other thread
+    # needs (2 threads up to 9x slower than 1).  PASSIVE sleeps at once.
+    if any(os.environ.get(k) for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCKTIME")):
+        return
+    if _openmp_loaded():
+        ENV_NOTES.append("an OpenMP runtime was loaded before fastparticles, so its wait "
+                         "policy is its own default; set OMP_WAIT_POLICY=PASSIVE before "
+                         "starting Python")
+        return
+    os.environ["OMP_WAIT_POLICY"] = ENV_SET["OMP_WAIT_POLICY"] = "PASSIVE"
+
+
+def _threads_wanted():
+    text = os.environ.get("FASTPARTICLES_THREADS", "").strip()
+    if not text:
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"FASTPARTICLES_THREADS={text!r}: must be a whole number of "
+                         "threads, at least 1 (unset it for the default: the cores "
+                         "available to the process)")
+    return n
+
+
+_wait_policy_default()
+_THREADS = _threads_wanted()
+_NUMBA_FIRST = "numba" in sys.modules
+if _NUMBA_FIRST:
+    ENV_NOTES.append("numba was imported before fastparticles: the thread pool size "
+                     "and threading layer are numba's (NUMBA_NUM_THREADS, "
+                     "NUMBA_THREADING_LAYER read then)")
+elif _THREADS is not None and not os.environ.get("NUMBA_NUM_THREADS"):
+    # The pool itself, for every Python thread and for child processes.
+    os.environ["NUMBA_NUM_THREADS"] = ENV_SET["NUMBA_NUM_THREADS"] = str(_THREADS)
+#: OMP_WAIT_POLICY as the OpenMP runtime sees it (None: its own default).
+WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY")
+
 import numba  # noqa: E402
+
+if _THREADS is not None and "NUMBA_NUM_THREADS" not in ENV_SET:
+    # The pool was sized by NUMBA_NUM_THREADS or by an earlier import of numba:
+    # use part of it (for kernels launched from this Python thread).
+    if _THREADS > numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"FASTPARTICLES_THREADS={_THREADS} is more than Numba's pool of "
+                         f"{numba.config.NUMBA_NUM_THREADS} threads (NUMBA_NUM_THREADS); "
+                         "lower it, or raise NUMBA_NUM_THREADS")
+    numba.set_num_threads(_THREADS)
 
 #: Options shared by every kernel.  No ``fastmath``: it lets LLVM assume no
 #: NaN/inf, so ``isnan`` checks would lie, and it reorders sums so the fused
