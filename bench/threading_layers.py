@@ -1,6 +1,6 @@
 """Threading layers and wait policies, on a quiet and on a loaded machine.
 
-    python -m bench.threading_layers [--reps 3] [--quick]
+    python -m bench.threading_layers [--reps 3] [--budget 300] [--json PATH]
 
 Each configuration (Numba threading layer, OpenMP wait policy, thread count)
 runs in a fresh process, since all three are fixed when Numba loads.  The
@@ -10,9 +10,11 @@ is, and with two busy-loop processes started here (each ends by itself after
 a bounded time, and is killed at the end in any case) to stand for other work
 on the same cores.  The table gives, for each configuration, the time with 2
 threads divided by the time with 1 thread in the same conditions (below 1:
-the second thread helps; above 1: it hurts), and the 2-thread time against
-the quiet 1-thread time of the libgomp default.  The spread between repeats
-is printed so that the noise of a shared machine can be judged.
+the second thread helps; above 1: it hurts): the median over repeats of the
+ratio of a back-to-back pair of processes, with its range so that the noise
+of a shared machine can be judged, and the median times per call.  After the
+first repeat no pair starts past ``--budget`` seconds, so a full sweep takes
+about that long unless the machine is so busy that one repeat takes longer.
 
 "omp spin" is libgomp's own default (OMP_WAIT_POLICY unset: a waiting
 thread spins ``GOMP_SPINCOUNT`` = 300000 times before it sleeps).  It is set
@@ -37,7 +39,7 @@ SCENES = [
     ("cloth", 100_000, "symplectic_euler", 1e-4, 10),
     ("demo", 21_600, "symplectic_euler", 1e-3, 100),
 ]
-CALLS = 5  # timed calls per scene and process (after one untimed call)
+CALLS = 4  # timed calls per scene and process (after one untimed call)
 
 # libgomp / Numba variables the configurations set; all others are inherited.
 CONTROLLED = ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT",
@@ -110,42 +112,45 @@ def machine():
 
 
 def sweep(configs, reps, timeout, deadline):
-    """{(config, threads): [result per repeat]}, repeats interleaved so that a
-    burst of outside load spreads over all configurations."""
+    """{(config, threads): [result per repeat]}.  Repeats are interleaved, and
+    the 1- and 2-thread runs of a configuration are back to back, so that a
+    burst of outside load falls on both of a pair more often than not.  After
+    the first repeat, no pair is started past ``deadline``."""
     res = {}
     for r in range(reps):
-        if time.time() > deadline:
-            print(f"  time budget spent after {r} repeats", flush=True)
-            break
         for c in configs:
+            if r > 0 and time.time() > deadline:
+                print(f"  time budget spent in repeat {r + 1}", flush=True)
+                return res
             for t in (1, 2):
                 res.setdefault((c, t), []).append(run_config(c, t, timeout))
     return res
 
 
+def ratios(res, c, k):
+    """t(2 threads) / t(1 thread) of each repeat's pair."""
+    return [two[k] / one[k] for one, two in zip(res[(c, 1)], res[(c, 2)])]
+
+
 def table(results, configs):
     keys = [f"{name} {n}" for name, n, *_ in SCENES]
-    base = results["quiet"][("omp spin", 1)]
-    ref = {k: statistics.median(r[k] for r in base) for k in keys}
     lines = []
     for load, res in results.items():
-        lines.append(f"\n{load}: t(2 threads) / t(1 thread) of the same configuration "
-                     f"[spread over repeats]; (t2 / quiet omp-spin t1)")
-        lines.append(f"{'scene':>14} " + " ".join(f"{c:>26}" for c in configs))
+        reps = min(len(res[(c, 2)]) for c in configs)
+        lines.append(f"\n{load} ({reps} repeats): t(2 threads) / t(1 thread), median "
+                     "[min-max] over repeats; t1, t2: median ms per call")
+        lines.append(f"{'scene':>14} " + " ".join(f"{c:>32}" for c in configs))
         for k in keys:
             cells = []
             for c in configs:
-                one = [r[k] for r in res[(c, 1)]]
-                two = [r[k] for r in res[(c, 2)]]
-                m1, m2 = statistics.median(one), statistics.median(two)
-                spread = max(two) / min(two)
-                cells.append(f"{m2 / m1:5.2f} [{spread:4.2f}] ({m2 / ref[k]:5.2f})")
-            lines.append(f"{k:>14} " + " ".join(f"{c:>26}" for c in cells))
-        lines.append(f"{'t1 ms':>14} " + " ".join(
-            f"{' '.join('%.0f' % (1e3 * statistics.median(r[k] for r in res[(c, 1)])) for k in keys):>26}"
-            for c in configs))
+                q = ratios(res, c, k)
+                t1 = 1e3 * statistics.median(r[k] for r in res[(c, 1)])
+                t2 = 1e3 * statistics.median(r[k] for r in res[(c, 2)])
+                cells.append(f"{statistics.median(q):5.2f} [{min(q):4.2f}-{max(q):5.2f}] "
+                             f"{t1:5.0f} {t2:5.0f}")
+            lines.append(f"{k:>14} " + " ".join(f"{c:>32}" for c in cells))
         layers = {c: res[(c, 2)][0]["layer"] for c in configs}
-        lines.append(f"{'layer used':>14} " + " ".join(f"{layers[c]:>26}" for c in configs))
+        lines.append(f"{'layer used':>14} " + " ".join(f"{layers[c]:>32}" for c in configs))
     return "\n".join(lines)
 
 

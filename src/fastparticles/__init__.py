@@ -12,6 +12,7 @@ from .integrators import names as methods
 from .planes import Plane
 from .scene import Scene
 from .trajectory import Energy, Trajectory
+from .threads import get_threads, set_threads
 from .tracers import Tracers
 
 __version__ = "0.1.0"
@@ -19,3 +20,4 @@ __version__ = "0.1.0"
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
            "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods",
            "builders", "__version__"]
+__all__ += ["set_threads", "get_threads"]

@@ -246,11 +246,10 @@ def _info(args):
 
     import numba
     import numpy
-    import numpy as np
 
     from . import __version__
     from ._jit import PARALLEL_MIN
-    from .kernels.linalg import axpy
+    from .threads import thread_info
 
     print(f"fastparticles {__version__}")
     print(f"python {sys.version.split()[0]}, numpy {numpy.__version__}, numba {numba.__version__}")
@@ -261,11 +260,18 @@ def _info(args):
         except md.PackageNotFoundError:
             extras.append(f"{dist} (not installed)")
     print("optional " + ", ".join(extras))
-    print(f"threads {numba.get_num_threads()} (serial kernels below {PARALLEL_MIN} particles, "
-          "or each kernel's own measured size)")
-    axpy.parallel(1.0, np.zeros(1), np.zeros(1))  # the layer is chosen at the first launch
-    print(f"threading layer {numba.threading_layer()} (requested: "
-          f"{numba.config.THREADING_LAYER})")
+    th = thread_info()
+    print(f"threads {th['threads']} of {th['cores']} cores (serial kernels below "
+          f"{PARALLEL_MIN} particles, or each kernel's own measured size; change with "
+          "FASTPARTICLES_THREADS, NUMBA_NUM_THREADS or fastparticles.set_threads)")
+    print(f"threading layer {th['layer']} (requested: {th['layer_requested']}; change with "
+          "NUMBA_THREADING_LAYER=omp|workqueue|tbb)")
+    how = "set by fastparticles" if "OMP_WAIT_POLICY" in th["set_by_fastparticles"] else (
+        "from the environment" if th["wait_policy"] != "unset" else "the runtime's own")
+    print(f"wait policy {th['wait_policy']} ({how}; OMP_WAIT_POLICY=PASSIVE|ACTIVE, "
+          "omp layer only)")
+    for note in th["notes"]:
+        print(f"note: {note}")
     print(f"cache dir {numba.config.CACHE_DIR or '__pycache__ next to the kernels'}")
     return 0
 

@@ -53,7 +53,13 @@ class Report:
             f"total {e0[2]:.6g} J",
             f"energy end         kinetic {e1[0]:.6g} J, potential {e1[1]:.6g} J, "
             f"total {e1[2]:.6g} J",
+            _threads_line(),
         ]
+
+
+def _threads_line():
+    from .threads import report_line
+    return report_line()
 
 
 class _NoBar:
