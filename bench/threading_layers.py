@@ -136,9 +136,8 @@ def table(results, configs):
     keys = [f"{name} {n}" for name, n, *_ in SCENES]
     lines = []
     for load, res in results.items():
-        reps = min(len(res[(c, 2)]) for c in configs)
-        lines.append(f"\n{load} ({reps} repeats): t(2 threads) / t(1 thread), median "
-                     "[min-max] over repeats; t1, t2: median ms per call")
+        lines.append(f"\n{load}: t(2 threads) / t(1 thread), median [min-max] over "
+                     "repeats; t1, t2: median ms per call")
         lines.append(f"{'scene':>14} " + " ".join(f"{c:>32}" for c in configs))
         for k in keys:
             cells = []
@@ -149,8 +148,8 @@ def table(results, configs):
                 cells.append(f"{statistics.median(q):5.2f} [{min(q):4.2f}-{max(q):5.2f}] "
                              f"{t1:5.0f} {t2:5.0f}")
             lines.append(f"{k:>14} " + " ".join(f"{c:>32}" for c in cells))
-        layers = {c: res[(c, 2)][0]["layer"] for c in configs}
-        lines.append(f"{'layer used':>14} " + " ".join(f"{layers[c]:>32}" for c in configs))
+        used = {c: f"{res[(c, 2)][0]['layer']}, {len(res[(c, 2)])} repeats" for c in configs}
+        lines.append(f"{'layer used':>14} " + " ".join(f"{used[c]:>32}" for c in configs))
     return "\n".join(lines)
 
 
