@@ -1,4 +1,4 @@
-"""Threading layers and wait policies, on a quiet and on a loaded machine.
+"""Threading layers and wait policies, on the machine as it is and loaded.
 
     python -m bench.threading_layers [--reps 3] [--budget 300] [--json PATH]
 
@@ -183,8 +183,8 @@ def main(argv=None):
     deadline = t0 + args.budget
     per_load = 0.4 * (deadline - time.time())  # the loaded sweep is the slower
     results = {}
-    print("quiet sweep (the machine as it is) ...", flush=True)
-    results["quiet"] = sweep(configs, args.reps, 300, time.time() + per_load)
+    print("sweep on the machine as it is ...", flush=True)
+    results["as is"] = sweep(configs, args.reps, 300, time.time() + per_load)
     print(f"loaded sweep ({BUSY} busy-loop processes) ...", flush=True)
     procs = start_load()
     try:
