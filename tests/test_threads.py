@@ -211,3 +211,17 @@ def test_run_report_in_a_one_thread_process():
     assert res.returncode == 0, res.stderr
     line = next(l for l in res.stdout.splitlines() if l.startswith("threads"))
     assert line.split()[1] == "1"
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="1 is the default on 1 core")
+def test_fastparticles_threads_within_a_set_pool():
+    info, out = probe(NUMBA_NUM_THREADS="2", FASTPARTICLES_THREADS="1")
+    assert (info["threads"], info["pool"]) == (1, 2)
+    assert info["set_by_fastparticles"] == {"OMP_WAIT_POLICY": "PASSIVE"}
+    assert info_value(out, "threads").split()[0] == "1"
+    e = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    e.update(NUMBA_NUM_THREADS="2", FASTPARTICLES_THREADS="3")
+    res = subprocess.run([sys.executable, "-c", "import fastparticles"], env=e,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0
+    assert "FASTPARTICLES_THREADS=3 is more than Numba's pool of 2" in res.stderr
