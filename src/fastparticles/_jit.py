@@ -87,9 +87,9 @@ _wait_policy_default()
 _THREADS = _threads_wanted()
 _NUMBA_FIRST = "numba" in sys.modules
 if _NUMBA_FIRST:
-    ENV_NOTES.append("numba was imported before fastparticles: the thread pool size "
-                     "and threading layer are numba's (NUMBA_NUM_THREADS, "
-                     "NUMBA_THREADING_LAYER read then)")
+    ENV_NOTES.append("numba was imported before fastparticles: the NUMBA_* variables "
+                     "were read then (FASTPARTICLES_THREADS still applies, through "
+                     "numba.set_num_threads)")
 elif _THREADS is not None and not os.environ.get("NUMBA_NUM_THREADS"):
     # The pool itself, for every Python thread and for child processes.
     os.environ["NUMBA_NUM_THREADS"] = ENV_SET["NUMBA_NUM_THREADS"] = str(_THREADS)
