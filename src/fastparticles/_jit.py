@@ -57,7 +57,8 @@ def _openmp_loaded():
 def _wait_policy_default():
     # A thread of the libgomp default spins ~300000 times before it sleeps:
     # on a machine shared with other work it burns the core the other thread
-    # needs (2 threads up to 9x slower than 1).  PASSIVE sleeps at once.
+    # needs (2 threads 4x to 17x slower than 1: docs/threads.md).  PASSIVE
+    # sleeps at once.
     if any(os.environ.get(k) for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCKTIME")):
         return
     if _openmp_loaded():
@@ -83,8 +84,8 @@ def _threads_wanted():
     return n
 
 
+_THREADS = _threads_wanted()  # a bad value stops the import before anything is set
 _wait_policy_default()
-_THREADS = _threads_wanted()
 _NUMBA_FIRST = "numba" in sys.modules
 if _NUMBA_FIRST:
     ENV_NOTES.append("numba was imported before fastparticles: the NUMBA_* variables "

@@ -40,6 +40,8 @@ class Report:
     frames: int
 
     def lines(self):
+        from .threads import report_line
+
         e0, e1 = self.energy_start, self.energy_end
         return [
             f"particles          {self.particles}",
@@ -53,13 +55,8 @@ class Report:
             f"total {e0[2]:.6g} J",
             f"energy end         kinetic {e1[0]:.6g} J, potential {e1[1]:.6g} J, "
             f"total {e1[2]:.6g} J",
-            _threads_line(),
+            report_line(),
         ]
-
-
-def _threads_line():
-    from .threads import report_line
-    return report_line()
 
 
 class _NoBar:
