@@ -408,7 +408,9 @@ def grid(mins, maxs, lo, hi, per, cell_min, max_cells):
     ncell : ndarray of int64, shape (3,)
     origin, inv_size : ndarray of float64, shape (3,)
     """
-    ext = [(hi[a] - lo[a]) if per[a] else (maxs[a] - mins[a]) for a in range(3)]
+    # Python floats: an extent that overflows is inf, without a warning
+    ext = [(float(hi[a]) - float(lo[a])) if per[a] else (float(maxs[a]) - float(mins[a]))
+           for a in range(3)]
     c = cell_min
     for _ in range(10_000):
         nc = []
