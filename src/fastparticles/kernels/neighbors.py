@@ -254,11 +254,14 @@ def _pick(k, a0, a1, a2):
 
 
 @jit
-def _scan(i, xs, cid, order, start, ncell, periodic, L, inv_L, rl2, out, base):
+def _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, out, base):
     # Visit particle i's neighbouring cells (z, y, x ascending) and test each
     # particle in them; count, and when ``out`` has room write j at
     # ``out[base + k]``.  The count and fill passes share this code so they
-    # agree exactly on which pairs are in.
+    # agree exactly on which pairs are in.  Positions are read from the
+    # cell-ordered copy ``xc`` (slot s holds particle order[s]; i is in slot
+    # si): a cell's particles are contiguous there, whatever the caller's
+    # order, and the same values give the same distances as ``xs``.
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     c = cid[i]
     cx = c % nx
@@ -269,12 +272,12 @@ def _scan(i, xs, cid, order, start, ncell, periodic, L, inv_L, rl2, out, base):
     kz, z0, z1, z2 = _axis_neighbors(cz, nz, periodic[2])
     Lx, Ly, Lz = L[0], L[1], L[2]
     ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
-    xi = xs[0, i]
-    yi = xs[1, i]
-    zi = xs[2, i]
-    x_ = xs[0]
-    y_ = xs[1]
-    z_ = xs[2]
+    xi = xc[0, si]
+    yi = xc[1, si]
+    zi = xc[2, si]
+    x_ = xc[0]
+    y_ = xc[1]
+    z_ = xc[2]
     write = out.shape[0] > 0
     k = 0
     for pz in range(kz):
@@ -284,38 +287,63 @@ def _scan(i, xs, cid, order, start, ncell, periodic, L, inv_L, rl2, out, base):
             for px in range(kx):
                 cc = by + _pick(px, x0, x1, x2)
                 for s in range(start[cc], start[cc + 1]):
-                    j = order[s]
-                    if j == i:
+                    if s == si:
                         continue
-                    lx = min_image(xi - x_[j], Lx, ix)
-                    ly = min_image(yi - y_[j], Ly, iy)
-                    lz = min_image(zi - z_[j], Lz, iz)
+                    lx = min_image(xi - x_[s], Lx, ix)
+                    ly = min_image(yi - y_[s], Ly, iy)
+                    lz = min_image(zi - z_[s], Lz, iz)
                     if lx * lx + ly * ly + lz * lz < rl2:
                         if write:
-                            out[base + k] = j
+                            out[base + k] = order[s]
                         k += 1
     return k
 
 
+@jit
+def _sort_row(nbr, a, b):
+    # The row is at most 27 ascending runs (one per cell, index order within
+    # a cell), and cells are visited in ascending linear order: when the
+    # particles are stored in cell order it is sorted already but for the
+    # periodic wrap.  Insertion sort is linear on such rows and needs no
+    # memory; a long, badly mixed row (a dense cluster over several cells)
+    # goes to the library sort, O(n log n).
+    for k in range(a + 1, b):
+        v = nbr[k]
+        m = k - 1
+        if nbr[m] <= v:
+            continue
+        if b - a > 512:
+            nbr[a:b] = np.sort(nbr[a:b])
+            return
+        while m >= a and nbr[m] > v:
+            nbr[m + 1] = nbr[m]
+            m -= 1
+        nbr[m + 1] = v
+
+
 @twin
-def neighbor_count(xs, cid, order, start, ncell, periodic, L, inv_L, rl2, cnt):
+def neighbor_count(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, cnt):
     """Pass 1: number of neighbours of each particle, ``cnt`` (N,) int64.
 
     Parameters are those of :func:`neighbor_fill`, less ``ptr`` and ``nbr``.
     """
     empty = np.zeros(0, np.int32)
-    for i in prange(xs.shape[1]):
-        cnt[i] = _scan(i, xs, cid, order, start, ncell, periodic, L, inv_L, rl2, empty, 0)
+    # Particles taken cell by cell: neighbouring iterations read the same
+    # cells.  Each iteration writes only its own particle's count.
+    for si in prange(xc.shape[1]):
+        i = order[si]
+        cnt[i] = _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, empty, 0)
 
 
 @twin
-def neighbor_fill(xs, cid, order, start, ncell, periodic, L, inv_L, rl2, ptr, nbr):
+def neighbor_fill(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, ptr, nbr):
     """Pass 2: the full neighbor list, ``j`` ascending per particle.
 
     Parameters
     ----------
-    xs : ndarray, shape (3, N)
-        Positions [m].
+    xc : ndarray, shape (3, N)
+        Positions [m] in cell order, ``xc[:, s] = xs[:, order[s]]``
+        (:func:`gather`).
     cid, order, start : ndarray of int64
         From :func:`cell_ids` and :func:`counting_sort`.
     ncell : ndarray of int64, shape (3,)
@@ -330,20 +358,22 @@ def neighbor_fill(xs, cid, order, start, ncell, periodic, L, inv_L, rl2, ptr, nb
     nbr : ndarray of int32, shape (ptr[N],)
         Out: neighbours of i in ``nbr[ptr[i]:ptr[i + 1]]``, ascending.
     """
-    for i in prange(xs.shape[1]):
+    for si in prange(xc.shape[1]):
+        i = order[si]
         a = ptr[i]
         b = ptr[i + 1]
-        _scan(i, xs, cid, order, start, ncell, periodic, L, inv_L, rl2, nbr, a)
-        # Cells are visited in ascending linear order and each cell's
-        # particles in index order, so the row is often sorted already
-        # (always when particles are stored in cell order).
-        done = True
-        for k in range(a + 1, b):
-            if nbr[k] < nbr[k - 1]:
-                done = False
-                break
-        if not done:
-            nbr[a:b].sort()
+        _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, nbr, a)
+        _sort_row(nbr, a, b)
+
+
+@twin
+def gather(xs, order, xc):
+    """``xc[:, s] = xs[:, order[s]]``: positions (3, N) in cell order."""
+    for s in prange(xs.shape[1]):
+        i = order[s]
+        xc[0, s] = xs[0, i]
+        xc[1, s] = xs[1, i]
+        xc[2, s] = xs[2, i]
 
 
 @jit
@@ -586,12 +616,14 @@ def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
     cid, order, start, ncell = _cells(xs, rl, lo_, hi_, per, max_cells)
     L, inv_L = image_arrays(lo_, hi_, per, xs.dtype)
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
+    xc = np.empty_like(xs)
+    gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
-    neighbor_count.pick(n)(xs, cid, order, start, ncell, per, L, inv_L, rl2, cnt)
+    neighbor_count.pick(n)(xc, cid, order, start, ncell, per, L, inv_L, rl2, cnt)
     ptr = np.empty(n + 1, np.int64)
     exclusive_sum(cnt, ptr)
     nbr = np.empty(int(ptr[n]), np.int32)
-    neighbor_fill.pick(n)(xs, cid, order, start, ncell, per, L, inv_L, rl2, ptr, nbr)
+    neighbor_fill.pick(n)(xc, cid, order, start, ncell, per, L, inv_L, rl2, ptr, nbr)
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
     nl.cutoff, nl.skin, nl.lo, nl.hi, nl.periodic = cutoff, skin, lo_, hi_, per
