@@ -249,3 +249,14 @@ def test_wrap_into_the_box(force):
     np.testing.assert_array_equal(xs[2], x[:, 2])  # free axis untouched
     np.testing.assert_allclose(xs[:, 0], [2.5, 2.5, 7.0])
     np.testing.assert_allclose(xs[:2, 1], [2.0, 2.0])
+
+
+def test_long_rows_over_several_cells(force):
+    # ~600 neighbours per particle over 2 cells per axis, in random index
+    # order: the rows are long and interleaved (the library-sort path)
+    rng = np.random.default_rng(17)
+    xs = soa(rng.random((2000, 3)) * 2.2)
+    nl = nb.build(xs, 0.8, 0.2)
+    assert nl.ncell.tolist() == [2, 2, 2]
+    assert np.diff(nl.ptr).max() > 512
+    assert_matches(nl, brute(xs, 1.0))
