@@ -229,22 +229,39 @@ def counting_sort(cid, ntot, order, start):
 
 
 @jit
-def _axis_neighbors(c, n, per):
-    # The distinct neighbouring cells along one axis, ascending: never the
-    # same cell twice when the grid has fewer than 3 cells on the axis.
+def _axis_stencil(x, o, inv, n, per):
+    # Along one axis: the particle's cell, the distinct neighbouring cells
+    # (ascending; never the same cell twice when the axis has fewer than 3
+    # cells) and the gap [m] from the particle to each of them (0 for its
+    # own cell).  The cell is computed exactly as in ``_axis_cell``.
+    t = (np.float64(x) - o) * inv
+    if per:
+        t -= n * np.floor(t / n)
+    c = int(t) if t > 0 else 0
+    if c >= n:
+        c = n - 1
+    if n == 1:
+        return 1, c, c, c, 0.0, 0.0, 0.0
+    f = min(max(t - c, 0.0), 1.0)
+    size = 1.0 / inv  # n >= 2: a finite, positive extent
+    gl = f * size
+    gr = (1.0 - f) * size
     if per:
         if n >= 3:
             if c == 0:
-                return 3, 0, 1, n - 1
+                return 3, 0, 1, n - 1, 0.0, gr, gl
             if c == n - 1:
-                return 3, 0, n - 2, n - 1
-            return 3, c - 1, c, c + 1
-        if n == 2:
-            return 2, 0, 1, 1
-        return 1, c, c, c
-    a = c - 1 if c > 0 else c
-    b = c + 1 if c < n - 1 else c
-    return b - a + 1, a, a + 1, a + 2
+                return 3, 0, n - 2, n - 1, gr, gl, 0.0
+            return 3, c - 1, c, c + 1, gl, 0.0, gr
+        g = min(gl, gr)  # two cells: the other one is on both sides
+        if c == 0:
+            return 2, 0, 1, 1, 0.0, g, 0.0
+        return 2, 0, 1, 1, g, 0.0, 0.0
+    if c == 0:
+        return 2, 0, 1, 1, 0.0, gr, 0.0
+    if c == n - 1:
+        return 2, c - 1, c, c, gl, 0.0, 0.0
+    return 3, c - 1, c, c + 1, gl, 0.0, gr
 
 
 @jit
@@ -257,7 +274,8 @@ def _pick(k, a0, a1, a2):
 
 
 @jit
-def _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, out, base):
+def _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, out,
+          base):
     # Visit particle i's neighbouring cells (z, y, x ascending) and test each
     # particle in them; count, and when ``out`` has room write j at
     # ``out[base + k]``.  The count and fill passes share this code so they
@@ -266,18 +284,18 @@ def _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, out, bas
     # si): a cell's particles are contiguous there, whatever the caller's
     # order, and the same values give the same distances as ``xs``.
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
-    c = cid[i]
-    cx = c % nx
-    cy = (c // nx) % ny
-    cz = c // (nx * ny)
-    kx, x0, x1, x2 = _axis_neighbors(cx, nx, periodic[0])
-    ky, y0, y1, y2 = _axis_neighbors(cy, ny, periodic[1])
-    kz, z0, z1, z2 = _axis_neighbors(cz, nz, periodic[2])
-    Lx, Ly, Lz = L[0], L[1], L[2]
-    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
     xi = xc[0, si]
     yi = xc[1, si]
     zi = xc[2, si]
+    kx, x0, x1, x2, gx0, gx1, gx2 = _axis_stencil(xi, origin[0], inv_size[0], nx, periodic[0])
+    ky, y0, y1, y2, gy0, gy1, gy2 = _axis_stencil(yi, origin[1], inv_size[1], ny, periodic[1])
+    kz, z0, z1, z2, gz0, gz1, gz2 = _axis_stencil(zi, origin[2], inv_size[2], nz, periodic[2])
+    # A cell whose nearest point is beyond the list's range is skipped (the
+    # corner and edge cells, often): the margin keeps a cell that rounding
+    # could put a listed pair in.
+    far = np.float64(rl2) * (1 + 16 * CELL_MARGIN)
+    Lx, Ly, Lz = L[0], L[1], L[2]
+    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
     x_ = xc[0]
     y_ = xc[1]
     z_ = xc[2]
@@ -285,9 +303,18 @@ def _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, out, bas
     k = 0
     for pz in range(kz):
         bz = _pick(pz, z0, z1, z2) * ny
+        g = _pick(pz, gz0, gz1, gz2)
+        gz = g * g
         for py in range(ky):
             by = (bz + _pick(py, y0, y1, y2)) * nx
+            g = _pick(py, gy0, gy1, gy2)
+            gzy = gz + g * g
+            if gzy > far:
+                continue
             for px in range(kx):
+                g = _pick(px, gx0, gx1, gx2)
+                if gzy + g * g > far:
+                    continue
                 cc = by + _pick(px, x0, x1, x2)
                 for s in range(start[cc], start[cc + 1]):
                     if s == si:
@@ -325,7 +352,7 @@ def _sort_row(nbr, a, b):
 
 
 @twin
-def neighbor_count(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, cnt):
+def neighbor_count(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, cnt):
     """Pass 1: number of neighbours of each particle, ``cnt`` (N,) int64.
 
     Parameters are those of :func:`neighbor_fill`, less ``ptr`` and ``nbr``.
@@ -335,11 +362,13 @@ def neighbor_count(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, cnt):
     # cells.  Each iteration writes only its own particle's count.
     for si in prange(xc.shape[1]):
         i = order[si]
-        cnt[i] = _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, empty, 0)
+        cnt[i] = _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L,
+                       rl2, empty, 0)
 
 
 @twin
-def neighbor_fill(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, ptr, nbr):
+def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, ptr,
+                  nbr):
     """Pass 2: the full neighbor list, ``j`` ascending per particle.
 
     Parameters
@@ -347,8 +376,10 @@ def neighbor_fill(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, ptr, nb
     xc : ndarray, shape (3, N)
         Positions [m] in cell order, ``xc[:, s] = xs[:, order[s]]``
         (:func:`gather`).
-    cid, order, start : ndarray of int64
-        From :func:`cell_ids` and :func:`counting_sort`.
+    origin, inv_size : ndarray of float64, shape (3,)
+        The grid, as given to :func:`cell_ids`.
+    order, start : ndarray of int64
+        From :func:`counting_sort`.
     ncell : ndarray of int64, shape (3,)
         Cells per axis.
     periodic : ndarray of bool, shape (3,)
@@ -365,7 +396,7 @@ def neighbor_fill(xc, cid, order, start, ncell, periodic, L, inv_L, rl2, ptr, nb
         i = order[si]
         a = ptr[i]
         b = ptr[i + 1]
-        _scan(si, i, xc, cid, order, start, ncell, periodic, L, inv_L, rl2, nbr, a)
+        _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, nbr, a)
         _sort_row(nbr, a, b)
 
 
@@ -557,7 +588,7 @@ def _cells(xs, rl, lo, hi, per, max_cells):
     order = np.empty(n, np.int64)
     start = np.empty(ntot + 1, np.int64)
     counting_sort(cid, ntot, order, start)
-    return cid, order, start, ncell
+    return origin, inv_size, order, start, ncell
 
 
 def cell_order(xs, cell_min, lo=None, hi=None, periodic=None, max_cells=None):
@@ -573,7 +604,7 @@ def cell_order(xs, cell_min, lo=None, hi=None, periodic=None, max_cells=None):
     order : ndarray of int64, shape (N,)
     """
     _, _, lo_, hi_, per, max_cells = _check(xs, cell_min, 0.0, lo, hi, periodic, max_cells)
-    return _cells(xs, float(cell_min), lo_, hi_, per, max_cells)[1]
+    return _cells(xs, float(cell_min), lo_, hi_, per, max_cells)[2]
 
 
 def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
@@ -616,17 +647,17 @@ def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
     if n >= 2**31 - 1:
         raise ValueError(f"at most 2**31 - 2 particles, got {n}")
     rl = cutoff + skin
-    cid, order, start, ncell = _cells(xs, rl, lo_, hi_, per, max_cells)
+    origin, inv_size, order, start, ncell = _cells(xs, rl, lo_, hi_, per, max_cells)
     L, inv_L = image_arrays(lo_, hi_, per, xs.dtype)
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
     xc = np.empty_like(xs)
     gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
-    neighbor_count.pick(n)(xc, cid, order, start, ncell, per, L, inv_L, rl2, cnt)
+    neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, L, inv_L, rl2, cnt)
     ptr = np.empty(n + 1, np.int64)
     exclusive_sum(cnt, ptr)
     nbr = np.empty(int(ptr[n]), np.int32)
-    neighbor_fill.pick(n)(xc, cid, order, start, ncell, per, L, inv_L, rl2, ptr, nbr)
+    neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, L, inv_L, rl2, ptr, nbr)
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
     nl.cutoff, nl.skin, nl.lo, nl.hi, nl.periodic = cutoff, skin, lo_, hi_, per
