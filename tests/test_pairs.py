@@ -295,3 +295,18 @@ def test_one_and_two_threads_same_bits():
         assert res.returncode == 0, res.stderr
         out.append(res.stdout.split())
     assert len(out[0]) == 1 and out[0] == out[1]
+
+
+def test_float32_positions_follow_float64():
+    x, side = liquid(4, seed=5)
+    box = dict(lo=np.zeros(3), hi=np.full(3, side), periodic=(True, True, True))
+    out = []
+    for dt in (np.float64, np.float32):
+        xs = np.ascontiguousarray(x.T.astype(dt))
+        nl = nb.build(xs, RC, SKIN, **box)
+        assert nl.L.dtype == dt
+        f = np.zeros_like(xs)
+        kp.lj_forces(xs, nl.ptr, nl.nbr, nl.L, nl.inv_L, dt(RC) * dt(RC), EPS, SIG, f)
+        out.append(f.astype(np.float64))
+    scale = np.abs(out[0]).max()
+    np.testing.assert_allclose(out[1], out[0], atol=1e-4 * scale)

@@ -16,14 +16,19 @@ The pipeline of :func:`build`:
    order, for any thread count.  It is O(N) with one pass of random
    increments: against the neighbor passes (27 cells x about 18 particles
    per cell of distance tests per particle in an LJ liquid) it is well under
-   1% of the build (0.1 ms of about 300 ms at N = 32,000, measured), so a
+   1% of the build (0.1 ms of about 200 ms at N = 32,000, measured), so a
    parallel per-block count was not worth its O(blocks x cells) memory.
    ``gather`` then copies the positions into cell order, so the neighbor
    passes read each cell's particles from contiguous memory.
 4. ``neighbor_count`` (parallel), a prefix sum (so the list's size is known
    before it is filled), ``neighbor_fill`` (parallel): a *full* list, each
    particle lists every ``j != i`` with ``r^2 < (cutoff + skin)^2``, ``j``
-   ascending.  Pair kernels then sum each particle's pairs in a fixed order
+   ascending.  Of the 27 neighbouring cells, those whose nearest point is
+   beyond ``cutoff + skin`` from the particle are skipped (about a quarter
+   of the distance tests in a liquid).  Rows come out sorted when the
+   particles are stored in cell order; else an insertion sort (the library
+   sort for long rows) sorts them.  Pair kernels then sum each particle's
+   pairs in a fixed order
    that depends only on the set of pairs: the bits do not depend on the
    thread count, the cell size or the skin.
 
