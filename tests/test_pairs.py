@@ -46,7 +46,8 @@ def lj_reference(xs, periodic, eps=EPS, sig=SIG, rc=RC):
     inside = r < rc
     mag = np.where(inside, 24 * eps * (2 * sig**12 / r**13 - sig**6 / r**7), 0.0)
     f = (mag / r * l).sum(2)
-    u = 4 * eps * ((sig / r) ** 12 - (sig / r) ** 6) - 4 * eps * ((sig / rc) ** 12 - (sig / rc) ** 6)
+    shift = 4 * eps * ((sig / rc) ** 12 - (sig / rc) ** 6)
+    u = 4 * eps * ((sig / r) ** 12 - (sig / r) ** 6) - shift
     energy = 0.5 * np.where(inside, u, 0.0).sum()
     return f, energy
 

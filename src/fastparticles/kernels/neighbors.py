@@ -284,10 +284,11 @@ def _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, 
     # Visit particle i's neighbouring cells (z, y, x ascending) and test each
     # particle in them; count (``limit < 0``), or write the ``limit`` hits
     # (pass 1's count) to ``out[base:base + limit]``.  The count and fill
-    # passes share this code so they agree exactly on which pairs are in.  Positions are read from the
-    # cell-ordered copy ``xc`` (slot s holds particle order[s]; i is in slot
-    # si): a cell's particles are contiguous there, whatever the caller's
-    # order, and the same values give the same distances as ``xs``.
+    # passes share this code so they agree exactly on which pairs are in.
+    # Positions are read from the cell-ordered copy ``xc`` (slot s holds
+    # particle order[s]; i is in slot si): a cell's particles are contiguous
+    # there, whatever the caller's order, and the same values give the same
+    # distances as ``xs``.
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     xi = xc[0, si]
     yi = xc[1, si]

@@ -24,8 +24,6 @@ inverses [1/m], 0 on free axes, in the positions' dtype
 
 import math
 
-import numpy as np
-
 from .._jit import prange, twin
 from .neighbors import min_image
 
