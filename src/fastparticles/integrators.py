@@ -26,6 +26,7 @@ failed check puts the state back to the last check that passed and raises
 """
 
 import math
+import threading
 
 import numpy as np
 
@@ -38,12 +39,23 @@ from .kernels import linalg
 from .kernels import rk as krk
 
 __all__ = ["Integrator", "ExplicitRK", "ParticleSystem", "Guard", "register", "get", "names",
-           "as_system", "CHECK_EVERY", "GROWTH"]
+           "as_system", "CHECK_EVERY", "GROWTH", "MAX_STEPS", "MAX_REJECT"]
 
 #: Default steps between blow-up checks (``check_every=`` of step and run).
 CHECK_EVERY = 100
 #: Growth factor over the call's reference scale that counts as a blow-up.
 GROWTH = 1e6
+#: Default cap on the steps of one call (``max_steps=`` of ``Scene.step``,
+#: ``Scene.run`` and ``Tracers``): a fixed-step call that needs more is a
+#: ValueError before any step (a dt far too small, e.g. ``dt=1e-300``, would
+#: otherwise run for ever), and an adaptive call that takes more accepted
+#: steps stops with InstabilityError at the last accepted step.
+MAX_STEPS = 10 ** 9
+#: Consecutive rejected steps after which the adaptive method gives up
+#: (InstabilityError, the state at the last accepted step).  Each rejection
+#: shrinks the step by a factor of at most 0.9 (0.2 for a large error), so
+#: 50 in a row happen only when no step size helps.
+MAX_REJECT = 50
 
 _REGISTRY = {}
 
@@ -178,11 +190,17 @@ class Integrator:
                 for i in range(done, done + c):
                     plan.before_step(state.xs, state.vs)
                     self._step_fused(plan, state, t0 + i * dt, dt)
+                    state.t = t0 + (i + 1) * dt  # x, v and t of one step, always
             else:
                 for i in range(done, done + c):
                     system.before_step(state)
                     self.step(system, state, t0 + i * dt, dt)
                     system.after_step(state, dt, self.contact_drift * dt)
+                    # t kept with x and v after every step: an exception in a
+                    # later step (a force field that raises, KeyboardInterrupt)
+                    # leaves the state at one step.  Every step() changes x, v
+                    # only after its last force evaluation.
+                    state.t = t0 + (i + 1) * dt
             done += c
             state.t = t0 + done * dt
             if guard is not None:
@@ -483,16 +501,21 @@ class ExplicitRK(Integrator):
     c = ()
 
     def __init__(self):
-        self._tab = {}
+        # Built once for both dtypes: registry instances are shared by every
+        # scene and thread, so nothing here changes after construction.
+        self._tab = {np.dtype(d): self._build(np.dtype(d)) for d in (np.float64, np.float32)}
+
+    def _build(self, dtype):
+        s = len(self.b)
+        A = np.zeros((s, s), dtype)
+        for i, row in enumerate(self.A):
+            A[i, :len(row)] = row
+        return (A, np.array(self.b, dtype), [float(x) for x in self.c])
 
     def tableau(self, dtype):
         t = self._tab.get(dtype)
         if t is None:
-            s = len(self.b)
-            A = np.zeros((s, s), dtype)
-            for i, row in enumerate(self.A):
-                A[i, :len(row)] = row
-            t = self._tab[dtype] = (A, np.array(self.b, dtype), [float(x) for x in self.c])
+            t = self._build(dtype)
         return t
 
     def step(self, system, state, t, dt):
@@ -591,22 +614,33 @@ class Verlet(Integrator):
     name = "verlet"
     order = 2
     first_order_ok = False
-    _fresh = False
+
+    # Whether the scratch ``a`` holds a(x0) of the coming step is per run, so
+    # it lives on the state (``State.method_data``), not on this instance,
+    # which every scene and thread shares.
+    _FRESH = "verlet.fresh"
 
     def _begin(self, system, state):
-        self._fresh = False
+        state.method_data[self._FRESH] = False
 
     def step(self, system, state, t, dt):
         a = state.scratch("a")
         vp = state.scratch("verlet.vp")
+        # x1 and the half-step velocity go to scratch arrays and are committed
+        # after the second force evaluation, so a force that raises there
+        # leaves x and v at the start of the step.
+        x1 = state.scratch("verlet.x1")
+        vh = state.scratch("verlet.vh")
         h = system.dtype.type(dt)
-        if not self._fresh:
+        data = state.method_data
+        if not data.get(self._FRESH, False):
             system.accel(state.xs, state.vs, t, a)
-        krk.verlet_drift.pick(system.n)(state.xs, state.vs, a, h, vp)
-        system.accel(state.xs, vp, t + dt, a)
-        krk.verlet_kick.pick(system.n)(state.vs, a, h)
+        data[self._FRESH] = False
+        krk.verlet_drift_to.pick(system.n)(state.xs, state.vs, a, h, x1, vh, vp)
+        system.accel(x1, vp, t + dt, a)
+        krk.verlet_commit.pick(system.n)(state.xs, state.vs, x1, vh, a, h)
         # a(x1) is the next a0 exactly when forces ignore v and nothing moves x.
-        self._fresh = not (system.velocity_dependent or system.alters_state)
+        data[self._FRESH] = not (system.velocity_dependent or system.alters_state)
 
 
 @register
@@ -646,31 +680,51 @@ class DormandPrince(ExplicitRK):
         """One fixed step of the fifth-order solution (no error control)."""
         super().step(system, state, t, dt)
 
+    def __init__(self):
+        super().__init__()
+        self._tab.update({(d, "E"): np.array(self.E, np.float64) for d in list(self._tab)})
+
     def advance(self, plan, state, dt, n, rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY,
-                guard=None):
+                guard=None, max_steps=MAX_STEPS):
         """Adaptive steps from ``state.t`` to exactly ``state.t + n dt``."""
         if n == 0:
             return (0, 0, 0)
-        return self.advance_to(plan, state, state.t + n * dt, rtol, atol, check_every, guard)
+        return self.advance_to(plan, state, state.t + n * dt, rtol, atol, check_every, guard,
+                               max_steps=max_steps)
 
     def advance_to(self, plan, state, t_end, rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY,
-                   guard=None):
+                   guard=None, max_steps=MAX_STEPS):
         """Adaptive steps to land exactly on ``t_end`` [s].
 
         Returns (accepted steps, rejected steps, derivative evaluations).
-        Raises :class:`InstabilityError`, leaving the state at the last
-        accepted step, when the step size underflows, and at the last
-        passed check (:class:`Guard`, every ``check_every`` accepted steps)
-        when the state blows up."""
+        Every call ends: it raises :class:`InstabilityError`, leaving the
+        state at the last accepted step (``x, v, t`` and ``h`` of one step),
+        when the derivative is non-finite at an accepted state, when the
+        step size underflows (or becomes NaN), after ``MAX_REJECT``
+        consecutive rejections, and after ``max_steps`` accepted steps; and
+        at the last passed check (:class:`Guard`, every ``check_every``
+        accepted steps) when the state blows up.
+
+        With collision planes the contacts are part of the error control
+        (``kernels.rk.contact_cut``): a step in which a particle would hit a
+        plane more than the tolerance ``atol + rtol |x|`` late, or in which
+        friction would stop a resting particle that much late, is retried
+        cut to the event, so the collision acts at its time; the resting
+        test does not depend on the step (``kernels.rk.contact_apply``:
+        a bounce that would rise less than the tolerance rests)."""
         system = as_system(plan, state)
         t = state.t
         if not t_end > t:
             return (0, 0, 0)
+        if not math.isfinite(t_end):
+            raise ValueError(f"t_end: must be finite, got {t_end!r} (is n * dt too large?)")
         own = guard is None and check_every
         if own:
             guard = Guard(plan, state, self.name, None, t_end - t, check_every)
         A, b, _ = self.tableau(system.dtype)
-        E = self._tab.setdefault((system.dtype, "E"), np.array(self.E, np.float64))
+        E = self._tab.get((system.dtype, "E"))
+        if E is None:
+            E = np.array(self.E, np.float64)
         c = self.c
         w = _Stages(system, state, self.name, 7)
         y1 = state.work(self.name + ".y1", w.y.shape)
@@ -679,31 +733,54 @@ class DormandPrince(ExplicitRK):
         err_norm = krk.error_norm
         est = state.work("rk45.est", (min(w.y0f.shape[0], krk.BLOCK),), np.float64)
         ty = system.dtype.type
+        planes = getattr(plan, "planes", None) if system.alters_state else None
+        if planes is not None:
+            cbuf = state.work("rk45.contact", (3,))
         accepted = rejected = nfev = 0
         system.before_step(state)
         system.pack(state, w.y0)
         system.rhs(t, w.y0, w.k[0])
         nfev += 1
+        self._check_derivative(plan, w, t, accepted, rtol, atol)
         h = state.h
         if h is None or not h > 0:
             h = self._initial_step(system, w, t, t_end - t, rtol, atol)
             nfev += 1
+            # A first step below the smallest one t can resolve would stop the
+            # run at once (it happens when |v| dwarfs |x|, e.g. 1e150 m/s from
+            # the origin): start at that smallest step and let the controller
+            # judge it.
+            h = max(h, 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end)))
         while t < t_end:
+            if accepted >= max_steps:
+                raise InstabilityError(
+                    f"rk45: {accepted} accepted steps (max_steps={max_steps}) did not reach "
+                    f"t_end = {t_end!r} s; the state is left at the last accepted step, "
+                    f"t = {t!r} s, step {h:.3g} s. Raise max_steps, or loosen rtol={rtol} / "
+                    f"atol={atol}. " + stability.explain(plan, self.name, None),
+                    step=accepted, good_step=accepted, t=t)
             h_prop = h
             last = t + 1.01 * h >= t_end  # no sliver step before t_end
             if last:
                 h = t_end - t
             min_h = 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end))
             failed = False
+            cut = False
+            tries = 0
             while True:
-                if h < min_h:
-                    state.t = t
+                # not (h >= min_h): a NaN step is an underflow too (h < min_h
+                # is False for NaN, and the loop would never end).
+                if not h >= min_h or tries >= MAX_REJECT:
+                    why = (f"step size {h:.3g} s underflowed" if not h >= min_h else
+                           f"{tries} steps in a row were rejected (MAX_REJECT), the last "
+                           f"of {h:.3g} s")
                     raise InstabilityError(
-                        f"rk45: step size {h:.3g} s underflowed at t = {t!r} s (rtol={rtol}, "
+                        f"rk45: {why} at t = {t!r} s (rtol={rtol}, "
                         f"atol={atol}); the state is left at the last accepted step "
                         "(a non-finite or exploding derivative is the usual cause). "
                         + stability.explain(plan, self.name, None),
                         step=accepted, good_step=accepted, t=t)
+                tries += 1
                 hh = ty(h)
                 for i in range(1, 7):
                     combine(w.y0f, hh, w.kf, A[i], i, y1f if i == 6 else w.yf)
@@ -711,7 +788,20 @@ class DormandPrince(ExplicitRK):
                 nfev += 6
                 err = err_norm(w.y0f, y1f, w.kf, E, h, rtol, atol, est)
                 if err <= 1.0:
-                    break
+                    if planes is None:
+                        break
+                    # A contact inside the step: retry the step cut to it.
+                    h_cut = krk.contact_cut(w.y0, y1, plan.inv_mass, planes.pp, planes.pn,
+                                            planes.mu, h, rtol, atol)
+                    if not h_cut < h:
+                        break
+                    if not cut:
+                        h_ok, err_ok, failed_ok = h, err, failed
+                    cut = True
+                    rejected += 1
+                    h = max(h_cut, min_h)
+                    last = False
+                    continue
                 rejected += 1
                 failed = True
                 fac = self.SAFETY * err ** -0.2 if np.isfinite(err) else self.FAC_MIN
@@ -719,34 +809,61 @@ class DormandPrince(ExplicitRK):
                 last = False
             accepted += 1
             t = t_end if last else t + h
-            if err == 0:
+            if cut:
+                # A step cut to an event says little about the step size: the
+                # next one is the controller's choice for the uncut step.
+                e, f = err_ok, failed_ok
+            else:
+                e, f = err, failed
+            if e == 0:
                 fac = self.FAC_MAX
             else:
-                fac = min(self.FAC_MAX, max(self.FAC_MIN, self.SAFETY * err ** -0.2))
-            if failed:
+                fac = min(self.FAC_MAX, max(self.FAC_MIN, self.SAFETY * e ** -0.2))
+            if f:
                 fac = min(1.0, fac)
-            h_next = h * fac
+            h_next = (h_ok if cut else h) * fac
             if last and h < h_prop:
                 h_next = max(h_next, h_prop)  # a step cut to land says little
             system.unpack(y1, state)
             state.t = t
-            system.after_step(state, h, self.contact_drift * h)
+            state.h = h_next
+            if planes is not None:
+                krk.contact_apply(w.y0, state.xs, state.vs, plan.inv_mass, planes.pp,
+                                  planes.pn, planes.kr, planes.mu, h, rtol, atol, cbuf)
+            else:
+                system.after_step(state, h, self.contact_drift * h)
             if system.alters_state:
                 system.before_step(state)
                 system.pack(state, w.y0)
                 system.rhs(t, w.y0, w.k[0])
                 nfev += 1
+                self._check_derivative(plan, w, t, accepted, rtol, atol)
             else:
                 w.y0[...] = y1
                 w.k[0] = w.k[6]
             h = h_next
-            state.h = h
             if guard is not None:
                 guard.after(1)
         state.t = t_end
         if own:
             guard.finish()
         return (accepted, rejected, nfev)
+
+    def _check_derivative(self, plan, w, t, accepted, rtol, atol):
+        """InstabilityError when the derivative at the accepted state is not
+        finite: no step size can help then (and the step size would become
+        NaN).  One sum, and a full scan only when the sum is not finite."""
+        k0 = w.kf[0]
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = np.add.reduce(k0)
+        if np.isfinite(total) or np.isfinite(k0).all():
+            return
+        i = int(np.argmin(np.isfinite(w.k[0]).all(axis=0)))
+        raise InstabilityError(
+            f"rk45: the derivative is non-finite (NaN or inf) at t = {t!r} s (particle {i}): "
+            "a force field or flow field returns NaN or inf there; the state is left at "
+            "the last accepted step. " + stability.explain(plan, self.name, None),
+            step=accepted, good_step=accepted, t=t, particle=i)
 
     def _initial_step(self, system, w, t0, span, rtol, atol):
         """Hairer, Norsett & Wanner, *Solving ODEs I*, II.4: the starting step."""
@@ -755,6 +872,10 @@ class DormandPrince(ExplicitRK):
         d1 = krk.rms_scaled(f0f, y0f, rtol, atol)
         h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
         h0 = min(h0, span)
+        if not h0 > 0:
+            # d0 / d1 underflowed (a huge derivative): the smallest positive
+            # step; the caller raises it to the smallest one t resolves.
+            return 5e-324
         one = np.ones(1, system.dtype)
         krk.combine.pick(system.n)(y0f, system.dtype.type(h0), w.kf, one, 1, w.yf)
         system.rhs(t0 + h0, w.y, w.k[1])
@@ -788,9 +909,13 @@ class ImplicitEuler(Integrator):
         in float64 and 1e-5 in float32 (the step's own error is first order,
         far above either).
     cg_max_iter : int or None
-        Iteration cap; None means ``max(100, 3 N)``.
+        Iteration cap; None means ``max(100, 3 N)``.  ``cg_tol`` and
+        ``cg_max_iter`` are settings of the shared registry instance: they
+        apply to every scene.
     last_iterations, last_residual
-        CG iterations and relative residual of the last step.
+        CG iterations and relative residual of the last step taken in the
+        calling thread.  A scene's own last statistics are in its state,
+        ``state.method_data["implicit_euler.cg"]`` = (iterations, residual).
     """
 
     name = "implicit_euler"
@@ -800,9 +925,20 @@ class ImplicitEuler(Integrator):
     cg_tol = None
     cg_max_iter = None
 
+    _STATS = "implicit_euler.cg"
+
     def __init__(self):
-        self.last_iterations = 0
-        self.last_residual = 0.0
+        # Per-thread: two threads stepping two scenes must not see each
+        # other's statistics (the per-scene ones are in the state).
+        self._local = threading.local()
+
+    @property
+    def last_iterations(self):
+        return getattr(self._local, "stats", (0, 0.0))[0]
+
+    @property
+    def last_residual(self):
+        return getattr(self._local, "stats", (0, 0.0))[1]
 
     def step(self, system, state, t, dt):
         plan = system.plan
@@ -837,8 +973,7 @@ class ImplicitEuler(Integrator):
         it, res = kimp.cg_solve.pick(n)(plan.mass, plan.inv_mass, kdrag, h, system.f, state.vs,
                                         sa, sb, ks, kd, u, cl, ptr, spring, sign,
                                         float(tol), int(max_iter), dv, r, p, q, z, dinv, wsp)
-        self.last_iterations = it
-        self.last_residual = res
+        state.method_data[self._STATS] = self._local.stats = (it, res)
         if not (np.isfinite(res) and np.isfinite(np.add.reduce(system.f, axis=None))):
             # A non-finite force makes CG stop at once with dv = 0, which
             # would hide it: pass the NaN on to the state, where the guard
@@ -853,8 +988,22 @@ def record_times(t0, t_end, dt, record_every):
     from ``t0``, as a fixed-step run of ``dt`` would, and ``t_end`` itself."""
     if not t_end > t0:
         return []
-    n_steps = int(round((t_end - t0) / dt))
     if record_every is None:
         return [t_end]
+    n_steps = int(round((t_end - t0) / dt))
     out = [t0 + j * dt for j in range(record_every, n_steps, record_every)]
     return [t for t in out if t < t_end] + [t_end]
+
+
+def step_count(span, dt, max_steps, what="t_end"):
+    """``round(span / dt)``, the steps a fixed-step run of ``dt`` [s] over
+    ``span`` [s] takes; ValueError naming dt when that is not finite or above
+    ``max_steps`` (a run that would not end), before any state changes."""
+    with np.errstate(over="ignore"):
+        ratio = np.float64(span) / np.float64(dt)
+    if not ratio <= max_steps + 0.5:
+        raise ValueError(
+            f"dt: {dt!r} s is too small for {what}: the run would take {float(ratio):.3g} steps, "
+            f"above max_steps={max_steps} (integrators.MAX_STEPS by default); use a larger "
+            "dt or pass a larger max_steps")
+    return int(round(float(ratio)))

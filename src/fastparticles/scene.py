@@ -280,12 +280,19 @@ class Scene:
         return _checks.count(value, "check_every", low=0)
 
     def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
-             check_every=integrators.CHECK_EVERY):
+             check_every=integrators.CHECK_EVERY, max_steps=integrators.MAX_STEPS):
         """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
 
         An adaptive method (``rk45``) instead steps from ``t`` to exactly
         ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
         ``atol`` (ignored by fixed-step methods).
+
+        ``max_steps`` (default ``integrators.MAX_STEPS``) caps the steps of
+        the call so that every call ends: ``n`` above it is a ValueError;
+        an adaptive call that needs more accepted steps raises
+        :class:`~fastparticles.InstabilityError` at the last accepted one.
+        After any exception (a force field that raises included) x, v and t
+        are those of one step.
 
         Every ``check_every`` steps and at the end the state is checked for
         blow-up (non-finite values, or growth by ``integrators.GROWTH`` over
@@ -299,19 +306,28 @@ class Scene:
         n = _checks.count(n, "n")
         integ = integrators.get(method)
         check_every = self._check_every(check_every)
+        max_steps = _checks.count(max_steps, "max_steps", low=1)
         if integ.adaptive:
             rtol, atol = _tolerances(rtol, atol)
+            if n and not np.isfinite(self._state.t + n * dt):
+                raise ValueError(f"n: t + n * dt overflows (n={n}, dt={dt!r} s); use a "
+                                 "smaller n or dt")
+        elif n > max_steps:
+            raise ValueError(f"n: {n} steps is above max_steps={max_steps} "
+                             "(integrators.MAX_STEPS by default); pass a larger max_steps "
+                             "or take fewer, larger steps")
         if n:
             self._warn_dt(integ, dt, method)
         if integ.adaptive:
             integ.advance(self.plan(method), self._state, dt, n, rtol=rtol, atol=atol,
-                          check_every=check_every)
+                          check_every=check_every, max_steps=max_steps)
         else:
             integ.advance(self.plan(method), self._state, dt, n, check_every=check_every)
         return self
 
     def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
-            rtol=1e-6, atol=1e-9, check_every=integrators.CHECK_EVERY):
+            rtol=1e-6, atol=1e-9, check_every=integrators.CHECK_EVERY,
+            max_steps=integrators.MAX_STEPS):
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
 
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
@@ -327,6 +343,10 @@ class Scene:
 
         Blow-up checks and the dt warning as in :meth:`step`; the checks span
         the whole run (growth is judged against the state at its start).
+        ``max_steps`` as in :meth:`step`: a fixed-step run (or an adaptive
+        run's recording grid) of more than ``max_steps`` steps of ``dt`` is
+        a ValueError naming dt, and an adaptive run stops with
+        InstabilityError after that many accepted steps.
         """
         t_end = _checks.scalar(t_end, "t_end")
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
@@ -338,10 +358,14 @@ class Scene:
         if not isinstance(record_v, (bool, np.bool_)):
             raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
         check_every = self._check_every(check_every)
+        max_steps = _checks.count(max_steps, "max_steps", low=1)
         st = self._state
         if t_end < st.t:
             raise ValueError(f"t_end: must be >= the scene's time t = {st.t!r}, got {t_end!r}")
-        n_steps = int(round((t_end - st.t) / dt))
+        if integ.adaptive and record_every is None:
+            n_steps = 0  # dt plays no part
+        else:
+            n_steps = integrators.step_count(t_end - st.t, dt, max_steps)
         every = record_every or max(n_steps, 1)
         chunks = [every] * (n_steps // every) + ([n_steps % every] if n_steps % every else [])
         if integ.adaptive:
@@ -370,7 +394,7 @@ class Scene:
             n_steps = 0
             for j, target in enumerate(chunks, start=1):
                 n_steps += integ.advance_to(plan, st, target, rtol, atol, check_every=0,
-                                            guard=guard)[0]
+                                            guard=guard, max_steps=max_steps - n_steps)[0]
                 record(j)
         else:
             for j, c in enumerate(chunks, start=1):

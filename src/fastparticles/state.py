@@ -31,6 +31,11 @@ class State:
         #: None; cleared whenever x or v are set, so that a fused call can
         #: tell it cannot blow up (integrators.Guard.run_fused).
         self.scan_max = None
+        #: Per-run data of the integrators (e.g. Verlet's reusable force,
+        #: implicit Euler's last CG statistics): on the state, not on the
+        #: registry's shared method instances, so scenes stepped from two
+        #: threads do not see each other's.
+        self.method_data = {}
         self._scratch = {}
 
     def scratch(self, name):

@@ -112,26 +112,41 @@ class Tracers:
         integ.check_system(self._system)
         return integ
 
-    def step(self, dt, n=1, method="rk4", rtol=1e-6, atol=1e-9):
+    def step(self, dt, n=1, method="rk4", rtol=1e-6, atol=1e-9,
+             max_steps=integrators.MAX_STEPS):
         """Advance ``n`` steps of ``dt`` [s]; ``rk45`` instead steps adaptively
-        to exactly ``t + n dt`` under ``rtol``/``atol``."""
+        to exactly ``t + n dt`` under ``rtol``/``atol``.  ``max_steps`` as in
+        ``Scene.step``: ``n`` above it is a ValueError, an adaptive call
+        stops with InstabilityError after that many accepted steps."""
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
         n = _checks.count(n, "n")
+        max_steps = _checks.count(max_steps, "max_steps", low=1)
         integ = self._method(method)
         if integ.adaptive:
             rtol = _checks.scalar(rtol, "rtol", low=0.0, low_open=True, high=1.0)
             atol = _checks.scalar(atol, "atol", low=0.0)
-            integ.advance(self._system, self._state, dt, n, rtol=rtol, atol=atol)
+            if n and not np.isfinite(self._state.t + n * dt):
+                raise ValueError(f"n: t + n * dt overflows (n={n}, dt={dt!r} s); use a "
+                                 "smaller n or dt")
+            integ.advance(self._system, self._state, dt, n, rtol=rtol, atol=atol,
+                          max_steps=max_steps)
+        elif n > max_steps:
+            raise ValueError(f"n: {n} steps is above max_steps={max_steps} "
+                             "(integrators.MAX_STEPS by default); pass a larger max_steps "
+                             "or take fewer, larger steps")
         else:
             integ.advance(self._system, self._state, dt, n)
         return self
 
-    def run(self, t_end, dt=1e-2, method="rk4", record_every=None, rtol=1e-6, atol=1e-9):
+    def run(self, t_end, dt=1e-2, method="rk4", record_every=None, rtol=1e-6, atol=1e-9,
+            max_steps=integrators.MAX_STEPS):
         """Run to the absolute time ``t_end`` [s], recording positions at the
         start, every ``record_every`` steps of ``dt`` (for ``rk45``: at those
-        times, landed on exactly) and at the end.  Returns a Trajectory."""
+        times, landed on exactly) and at the end.  Returns a Trajectory.
+        ``max_steps`` as in ``Scene.run``."""
         t_end = _checks.scalar(t_end, "t_end")
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
+        max_steps = _checks.count(max_steps, "max_steps", low=1)
         integ = self._method(method)
         if record_every is not None:
             record_every = _checks.count(record_every, "record_every", low=1)
@@ -141,13 +156,16 @@ class Tracers:
         st = self._state
         if t_end < st.t:
             raise ValueError(f"t_end: must be >= the tracers' time t = {st.t!r}, got {t_end!r}")
+        if not (integ.adaptive and record_every is None):
+            integrators.step_count(t_end - st.t, dt, max_steps)  # ValueError when absurd
         targets = integrators.record_times(st.t, t_end, dt, record_every)
         ts = [st.t]
         frames = [st.xs.T.copy()]
         steps = 0
         for target in targets:
             if integ.adaptive:
-                steps += integ.advance_to(self._system, st, target, rtol, atol)[0]
+                steps += integ.advance_to(self._system, st, target, rtol, atol,
+                                          max_steps=max_steps - steps)[0]
             else:
                 k = int(round((target - st.t) / dt))
                 integ.advance(self._system, st, dt, k)

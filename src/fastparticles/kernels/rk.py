@@ -6,9 +6,12 @@ gives the same bits as the serial one; the error norm is a serial sum in a
 fixed order.
 """
 
+import math
+
 import numpy as np
 
 from .._jit import jit, prange, twin
+from .collisions import collide_one
 
 
 #: Elements per block of ``combine``: a block of y0, out and the stage rows
@@ -94,7 +97,26 @@ def rms_scaled(y, y0, rtol, atol):
     for i in range(n):
         q = np.float64(y[i]) / (atol + rtol * abs(np.float64(y0[i])))
         s += q * q
-    return (s / n) ** 0.5
+    r = (s / n) ** 0.5
+    if np.isfinite(r):
+        return r
+    # The squares overflowed (|q| above 1e154, e.g. |v| ~ 1e150 against a
+    # small x) or some value is not finite: the same norm scaled by its
+    # largest term, so that finite input gives a finite norm.
+    big = 0.0
+    for i in range(n):
+        q = abs(np.float64(y[i]) / (atol + rtol * abs(np.float64(y0[i]))))
+        if q != q:
+            return q  # NaN
+        if q > big:
+            big = q
+    if not np.isfinite(big):
+        return big
+    s = 0.0
+    for i in range(n):
+        q = np.float64(y[i]) / (atol + rtol * abs(np.float64(y0[i]))) / big
+        s += q * q
+    return big * (s / n) ** 0.5
 
 
 @twin
@@ -119,3 +141,203 @@ def verlet_kick(vs, a, h):
     for i in prange(vs.shape[1]):
         for d in range(3):
             vs[d, i] = vs[d, i] + half * a[d, i]
+
+
+@twin
+def verlet_drift_to(xs, vs, a, h, x1, vh, vp):
+    """First half of velocity Verlet into separate arrays, for (3, N) arrays:
+    ``vp = v + h a``, ``vh = v + h/2 a``, ``x1 = x + h vh`` (the operations of
+    ``verlet_drift``, so the same bits); ``xs`` and ``vs`` are not written,
+    so a force that raises in the second evaluation leaves the state whole."""
+    half = h / 2
+    for i in prange(xs.shape[1]):
+        for d in range(3):
+            v = vs[d, i]
+            vp[d, i] = v + h * a[d, i]
+            v = v + half * a[d, i]
+            vh[d, i] = v
+            x1[d, i] = xs[d, i] + h * v
+
+
+@twin
+def verlet_commit(xs, vs, x1, vh, a, h):
+    """Second half of velocity Verlet: ``x = x1``, ``v = vh + h/2 a``."""
+    half = h / 2
+    for i in prange(vs.shape[1]):
+        for d in range(3):
+            xs[d, i] = x1[d, i]
+            vs[d, i] = vh[d, i] + half * a[d, i]
+
+
+# -- contacts under the adaptive method (rk45) ----------------------------------
+@jit
+def _hermite(d0, s0, d1, s1, th):
+    """The cubic Hermite interpolant on [0, 1] of a signed distance with end
+    values d0, d1 and end slopes s0, s1 (per unit fraction of the step):
+    exact for motion under constant acceleration."""
+    t2 = th * th
+    t3 = t2 * th
+    return (d0 * (2 * t3 - 3 * t2 + 1) + s0 * (t3 - 2 * t2 + th)
+            + d1 * (3 * t2 - 2 * t3) + s1 * (t3 - t2))
+
+
+@jit
+def _hermite_slope(d0, s0, d1, s1, th):
+    t2 = th * th
+    return (d0 * (6 * t2 - 6 * th) + s0 * (3 * t2 - 4 * th + 1)
+            + d1 * (6 * th - 6 * t2) + s1 * (3 * t2 - 2 * th))
+
+
+@jit
+def _contact_scales(a, b, nx, ny, nz, px, py, pz, h, rtol, atol):
+    """A particle against a plane over a step of ``h`` [s] from ``a`` to
+    ``b``, each (x, y, z, vx, vy, vz) in float64:
+    (tol, d0, vn0, d1, vn1, v_rest, resting).
+
+    ``tol = atol + rtol max|x|`` [m] is the position tolerance of the error
+    norm; ``v_rest = sqrt(2 an tol)`` [m/s], with ``an`` the particle's
+    acceleration into the plane over the step, is the normal speed whose
+    bounce would rise less than ``tol`` (independent of the step size);
+    ``resting``: in contact at the step's start (``d0 <= tol``) with
+    ``|vn0| <= v_rest``."""
+    m = 0.0
+    for c in range(3):
+        m = max(m, abs(a[c]), abs(b[c]))
+    tol = atol + rtol * m
+    d0 = nx * (a[0] - px) + ny * (a[1] - py) + nz * (a[2] - pz)
+    d1 = nx * (b[0] - px) + ny * (b[1] - py) + nz * (b[2] - pz)
+    vn0 = nx * a[3] + ny * a[4] + nz * a[5]
+    vn1 = nx * b[3] + ny * b[4] + nz * b[5]
+    an = (vn1 - vn0) / h
+    v_rest = math.sqrt(2.0 * max(0.0, -an) * tol)
+    resting = d0 <= tol and abs(vn0) <= v_rest
+    return tol, d0, vn0, d1, vn1, v_rest, resting
+
+
+@jit
+def _load(y, i, out):
+    for r in range(6):
+        out[r] = np.float64(y[r, i])
+
+
+@jit
+def contact_cut(y0, y1, inv_mass, pp, pn, mu, h, rtol, atol):
+    """The step [s] to retry an rk45 step with so that its contact events
+    happen within the tolerance, or ``inf`` when the step of ``h`` [s] from
+    ``y0`` to ``y1`` (both (6, N): x rows then v rows) may stand.
+
+    Two events: a particle that was not resting crosses a plane and ends
+    more than ``tol`` behind it (its collision would act late): the step is
+    cut to the crossing time (first root of the cubic Hermite interpolant of
+    the signed distance, exact under constant acceleration) plus the time to
+    penetrate ``tol / 2``; a resting particle with friction stops within
+    the step while the missed stop would move it by more than ``tol``
+    (``vt0 (h - t_stop) / 2``): the step is cut to the stop time plus
+    ``tol / vt0``.  ``tol``, resting: ``_contact_scales``.
+    """
+    best = np.inf
+    a = np.empty(6)
+    b = np.empty(6)
+    for i in range(y0.shape[1]):
+        if inv_mass[i] == 0:
+            continue
+        _load(y0, i, a)
+        _load(y1, i, b)
+        for p in range(pp.shape[0]):
+            nx, ny, nz = np.float64(pn[p, 0]), np.float64(pn[p, 1]), np.float64(pn[p, 2])
+            tol, d0, vn0, d1, vn1, v_rest, resting = _contact_scales(
+                a, b, nx, ny, nz, np.float64(pp[p, 0]), np.float64(pp[p, 1]),
+                np.float64(pp[p, 2]), h, rtol, atol)
+            if not resting:
+                if not d1 < -tol:
+                    continue
+                s0 = vn0 * h
+                s1 = vn1 * h
+                # The first sign change of the cubic, from >= 0 to < 0.
+                lo = 0.0
+                hi = -1.0
+                k = 32
+                prev = max(d0, 0.0)
+                for j in range(1, k + 1):
+                    th = j / k
+                    val = _hermite(d0, s0, d1, s1, th)
+                    if prev >= 0 and val < 0:
+                        lo = (j - 1) / k
+                        hi = th
+                        break
+                    prev = val
+                if hi < 0:
+                    th = 0.0  # behind the plane all along: an impact at the start
+                    vc = abs(vn0)
+                else:
+                    for _ in range(60):
+                        mid = 0.5 * (lo + hi)
+                        if _hermite(d0, s0, d1, s1, mid) >= 0:
+                            lo = mid
+                        else:
+                            hi = mid
+                    th = hi
+                    vc = abs(_hermite_slope(d0, s0, d1, s1, th)) / h
+                cut = th * h + (0.5 * tol / vc if vc > 0 else np.inf)
+                if cut < best:
+                    best = cut
+            elif mu[p] > 0:
+                tx = a[3] - vn0 * nx
+                ty = a[4] - vn0 * ny
+                tz = a[5] - vn0 * nz
+                vt0 = math.sqrt(tx * tx + ty * ty + tz * tz)
+                tx = b[3] - vn1 * nx
+                ty = b[4] - vn1 * ny
+                tz = b[5] - vn1 * nz
+                vt1 = math.sqrt(tx * tx + ty * ty + tz * tz)
+                decel = np.float64(mu[p]) * max(0.0, -vn1)  # friction's cut over the step
+                if not (vt0 > 0 and decel > vt1):
+                    continue
+                th = min(1.0, vt0 / (vt0 - vt1 + decel))
+                if 0.5 * vt0 * h * (1.0 - th) <= tol:
+                    continue
+                cut = th * h + tol / vt0
+                if cut < best:
+                    best = cut
+    return best
+
+
+@jit
+def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
+    """Collide every free particle with every plane, in order, after an
+    accepted rk45 step of ``h`` [s] from ``y0`` ((6, N)) to ``xs, vs``.
+
+    A particle resting at the step's start (``_contact_scales``) stays in
+    resting contact: its normal velocity goes to 0 and friction acts with
+    the impulse the plane gave over the step, drift ``h / 2`` as for the
+    fixed-step Runge-Kutta methods.  Any other contact is an impact at the
+    step's end (``contact_cut`` put it there): it bounces unless its normal
+    speed is below the step-independent ``v_rest``, with no drift.
+    ``buf``: a work array of 3 values in the state's dtype (for the casts,
+    so that float32 stays float32 in ``collide_one``)."""
+    a = np.empty(6)
+    b = np.empty(6)
+    for i in range(xs.shape[1]):
+        if inv_mass[i] == 0:
+            continue
+        _load(y0, i, a)
+        for p in range(pp.shape[0]):
+            for c in range(3):
+                b[c] = np.float64(xs[c, i])
+                b[3 + c] = np.float64(vs[c, i])
+            nx, ny, nz = np.float64(pn[p, 0]), np.float64(pn[p, 1]), np.float64(pn[p, 2])
+            tol, d0, vn0, d1, vn1, v_rest, resting = _contact_scales(
+                a, b, nx, ny, nz, np.float64(pp[p, 0]), np.float64(pp[p, 1]),
+                np.float64(pp[p, 2]), h, rtol, atol)
+            buf[0] = np.inf if resting else v_rest
+            buf[1] = 0.5 * h if resting else 0.0
+            x, y, z, vx, vy, vz = collide_one(
+                xs[0, i], xs[1, i], xs[2, i], vs[0, i], vs[1, i], vs[2, i],
+                pp[p, 0], pp[p, 1], pp[p, 2], pn[p, 0], pn[p, 1], pn[p, 2],
+                kr[p], mu[p], buf[0], buf[1])
+            xs[0, i] = x
+            xs[1, i] = y
+            xs[2, i] = z
+            vs[0, i] = vx
+            vs[1, i] = vy
+            vs[2, i] = vz
