@@ -271,9 +271,12 @@ def test_field_raising_midrun_leaves_one_step(method, call):
         else:
             s.run(0.1, dt=dt, method=method, record_every=9, check_every=7)
     k = int(round(s.t / dt))
-    assert s.t == k * dt and 25 <= k <= 31
-    ref = _pulled(pull)
-    ref.step(dt, n=k, method=method, check_every=7)
+    assert abs(s.t - k * dt) < 1e-15 and 25 <= k <= 31
+    ref = _pulled(pull)  # the same k whole steps, uninterrupted
+    if call == "step":
+        ref.step(dt, n=k, method=method, check_every=7)
+    else:
+        ref.run(s.t, dt=dt, method=method, record_every=9, check_every=7)
     assert ref.t == s.t
     np.testing.assert_array_equal(s.x, ref.x)
     np.testing.assert_array_equal(s.v, ref.v)
@@ -300,13 +303,16 @@ def test_field_raising_midrun_rk45_leaves_last_accepted_step():
 def _verlet_pair():
     a = fp.Scene()  # forces ignore v, no planes: Verlet reuses a(x1)
     a.add_particles([[0.0, 0.0, 0.0], [1.2, 0.1, 0.0], [2.1, -0.1, 0.3]], mass=[1.0, 2.0, 0.5])
-    a.add(fp.Springs([[0, 1], [1, 2]], ks=50.0, rest=1.0))
+    a.add(fp.Springs([[0, 1], [1, 2]], ks=50.0, kd=0.0, rest=1.0))
     a.add(fp.Gravity((0.0, -1.0, 0.0)))
     b = fp.Scene()  # drag reads v: a0 is evaluated afresh each step
     b.add_particles([[0.0, 0.0, 0.0], [1.3, 0.0, 0.2], [2.0, 0.4, 0.0]],
                     v=[[0.5, 0.0, 0.0], [0.0, 0.3, 0.0], [0.1, 0.1, 0.1]], mass=[0.8, 1.0, 1.3])
     b.add(fp.Springs([[0, 1], [1, 2]], ks=35.0, kd=0.3, rest=1.0))
     b.add(fp.Drag(0.4))
+    # A plane nobody reaches: its collision kernel, between one step and the
+    # next, lets the other thread run (the kernels release the GIL).
+    b.add(fp.Plane((0.0, -50.0, 0.0), (0.0, 1.0, 0.0)))
     return a, b
 
 
@@ -318,9 +324,11 @@ def _implicit_pair():
 
 def _threaded(scenes, method, calls, n, dt):
     errors = []
+    start = threading.Barrier(len(scenes))
 
     def work(s):
         try:
+            start.wait(DEADLINE)
             for _ in range(calls):
                 s.step(dt, n=n, method=method)
         except BaseException as exc:  # noqa: BLE001
