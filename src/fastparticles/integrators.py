@@ -655,7 +655,13 @@ class DormandPrince(ExplicitRK):
     survives between calls and in checkpoints.  First same as last: the last
     stage of an accepted step is the next step's first, except after a
     collision changed the state.  Steps are cut to land exactly on each
-    target time.
+    target time, and with collision planes to land on each contact event
+    within the tolerance (``advance_to``), so that a bounce or a friction
+    stop happens at its time whatever the step size; the resting test of a
+    contact is ``kernels.rk.contact_apply``'s, independent of the step.
+    Every call ends: non-finite derivatives, vanishing steps, ``MAX_REJECT``
+    rejections in a row and ``max_steps`` accepted steps raise
+    :class:`InstabilityError` with the state at the last accepted step.
     """
 
     name = "rk45"
@@ -664,6 +670,8 @@ class DormandPrince(ExplicitRK):
     SAFETY = 0.9
     FAC_MIN = 0.2
     FAC_MAX = 10.0
+    #: Retries of one step cut to a contact event (``advance_to``).
+    MAX_CUTS = 10
     c = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
     A = ((),
          (1 / 5,),
@@ -735,7 +743,7 @@ class DormandPrince(ExplicitRK):
         ty = system.dtype.type
         planes = getattr(plan, "planes", None) if system.alters_state else None
         if planes is not None:
-            cbuf = state.work("rk45.contact", (3,))
+            cbuf = state.work("rk45.contact", (8,))
         accepted = rejected = nfev = 0
         system.before_step(state)
         system.pack(state, w.y0)
@@ -766,7 +774,7 @@ class DormandPrince(ExplicitRK):
             min_h = 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end))
             failed = False
             cut = False
-            tries = 0
+            tries = cuts = 0
             while True:
                 # not (h >= min_h): a NaN step is an underflow too (h < min_h
                 # is False for NaN, and the loop would never end).
@@ -791,13 +799,18 @@ class DormandPrince(ExplicitRK):
                     if planes is None:
                         break
                     # A contact inside the step: retry the step cut to it.
-                    h_cut = krk.contact_cut(w.y0, y1, plan.inv_mass, planes.pp, planes.pn,
-                                            planes.mu, h, rtol, atol)
-                    if not h_cut < h:
+                    h_cut = krk.contact_cut(w.y0, y1, w.k[0, 3:], w.k[6, 3:], plan.inv_mass,
+                                            planes.pp, planes.pn, planes.kr, planes.mu, h,
+                                            rtol, atol)
+                    # Each cut is shorter than the last; after MAX_CUTS, or at
+                    # the smallest step, the step stands as it is (the event
+                    # then acts less precisely, but the call goes on).
+                    if not h_cut < h or h <= min_h or cuts >= self.MAX_CUTS:
                         break
                     if not cut:
                         h_ok, err_ok, failed_ok = h, err, failed
                     cut = True
+                    cuts += 1
                     rejected += 1
                     h = max(h_cut, min_h)
                     last = False

@@ -221,19 +221,96 @@ def _load(y, i, out):
 
 
 @jit
-def contact_cut(y0, y1, inv_mass, pp, pn, mu, h, rtol, atol):
+def _crossing(d0, s0, d1, s1):
+    """The first fraction of the step at which the Hermite cubic of the
+    signed distance goes from >= 0 to < 0 (0 when it is behind the plane
+    all along), by a scan of 32 points and bisection."""
+    lo = 0.0
+    hi = -1.0
+    k = 32
+    prev = max(d0, 0.0)
+    for j in range(1, k + 1):
+        th = j / k
+        val = _hermite(d0, s0, d1, s1, th)
+        if prev >= 0 and val < 0:
+            lo = (j - 1) / k
+            hi = th
+            break
+        prev = val
+    if hi < 0:
+        return 0.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _hermite(d0, s0, d1, s1, mid) >= 0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@jit
+def _accel_change(a0, a1, i):
+    """|a1 - a0| [m/s^2] of particle i over the step: how far its
+    acceleration is from constant (0 under gravity alone)."""
+    q = 0.0
+    for c in range(3):
+        d = np.float64(a1[c, i]) - np.float64(a0[c, i])
+        q += d * d
+    return math.sqrt(q)
+
+
+@jit
+def _one_impact(a, b, pp, pn, kr, mu, p, th, h, v_rest, tol):
+    """Whether the impact on plane p at fraction th of the step is the
+    particle's only one in it: after the impact (as ``contact_apply`` does
+    it, in float64) the rest of the step ends in front of every plane, or
+    at rest on plane p."""
+    xc = np.empty(6)
+    for c in range(3):
+        xc[c] = _hermite(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th)
+        xc[3 + c] = _hermite_slope(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th) / h
+    x, y, z, vx, vy, vz = collide_one(
+        xc[0], xc[1], xc[2], xc[3], xc[4], xc[5],
+        np.float64(pp[p, 0]), np.float64(pp[p, 1]), np.float64(pp[p, 2]),
+        np.float64(pn[p, 0]), np.float64(pn[p, 1]), np.float64(pn[p, 2]),
+        np.float64(kr[p]), np.float64(mu[p]), v_rest, 0.0)
+    rested = (np.float64(pn[p, 0]) * vx + np.float64(pn[p, 1]) * vy
+              + np.float64(pn[p, 2]) * vz) <= 0
+    rest = (1.0 - th) * h
+    x = x + vx * rest + 0.5 * (b[3] - a[3]) / h * rest * rest
+    y = y + vy * rest + 0.5 * (b[4] - a[4]) / h * rest * rest
+    z = z + vz * rest + 0.5 * (b[5] - a[5]) / h * rest * rest
+    for q in range(pp.shape[0]):
+        if q == p and rested:
+            continue
+        d = (np.float64(pn[q, 0]) * (x - np.float64(pp[q, 0]))
+             + np.float64(pn[q, 1]) * (y - np.float64(pp[q, 1]))
+             + np.float64(pn[q, 2]) * (z - np.float64(pp[q, 2])))
+        if d < -tol:
+            return False
+    return True
+
+
+@jit
+def contact_cut(y0, y1, a0, a1, inv_mass, pp, pn, kr, mu, h, rtol, atol):
     """The step [s] to retry an rk45 step with so that its contact events
-    happen within the tolerance, or ``inf`` when the step of ``h`` [s] from
+    stay within the tolerance, or ``inf`` when the step of ``h`` [s] from
     ``y0`` to ``y1`` (both (6, N): x rows then v rows) may stand.
 
-    Two events: a particle that was not resting crosses a plane and ends
-    more than ``tol`` behind it (its collision would act late): the step is
-    cut to the crossing time (first root of the cubic Hermite interpolant of
-    the signed distance, exact under constant acceleration) plus the time to
-    penetrate ``tol / 2``; a resting particle with friction stops within
-    the step while the missed stop would move it by more than ``tol``
-    (``vt0 (h - t_stop) / 2``): the step is cut to the stop time plus
-    ``tol / vt0``.  ``tol``, resting: ``_contact_scales``.
+    ``a0``, ``a1`` (3, N): accelerations at the step's start and end.  An
+    impact (a particle that was not resting crosses a plane) is resolved
+    inside the step by ``contact_apply``, exactly under constant
+    acceleration; when the particle would hit a plane again in the same
+    step (``_one_impact``), or the acceleration changes over the step so much that
+    the rest of the step after the impact, ``dt``, would be off by more
+    than the tolerance (``|a1 - a0| dt^2 / 2`` against ``tol`` or
+    ``|a1 - a0| dt`` against the velocity tolerance), the step is cut to
+    the impact (the first root of the cubic Hermite interpolant of the
+    signed distance) plus the time to penetrate ``tol / 2``.  A resting
+    particle with friction that stops within the step while the missed stop
+    would move it by more than ``tol`` (``vt0 (h - t_stop) / 2``): the step
+    is cut to the stop time plus ``tol / vt0``.  ``tol``, resting:
+    ``_contact_scales``.
     """
     best = np.inf
     a = np.empty(6)
@@ -249,35 +326,21 @@ def contact_cut(y0, y1, inv_mass, pp, pn, mu, h, rtol, atol):
                 a, b, nx, ny, nz, np.float64(pp[p, 0]), np.float64(pp[p, 1]),
                 np.float64(pp[p, 2]), h, rtol, atol)
             if not resting:
-                if not d1 < -tol:
+                if not d1 < 0:
                     continue
-                s0 = vn0 * h
-                s1 = vn1 * h
-                # The first sign change of the cubic, from >= 0 to < 0.
-                lo = 0.0
-                hi = -1.0
-                k = 32
-                prev = max(d0, 0.0)
-                for j in range(1, k + 1):
-                    th = j / k
-                    val = _hermite(d0, s0, d1, s1, th)
-                    if prev >= 0 and val < 0:
-                        lo = (j - 1) / k
-                        hi = th
-                        break
-                    prev = val
-                if hi < 0:
-                    th = 0.0  # behind the plane all along: an impact at the start
+                th = _crossing(d0, vn0 * h, d1, vn1 * h)
+                rest = (1.0 - th) * h
+                da = _accel_change(a0, a1, i)
+                vm = 0.0
+                for c in range(3, 6):
+                    vm = max(vm, abs(a[c]), abs(b[c]))
+                if (da * rest * rest <= tol and da * rest <= atol + rtol * vm
+                        and _one_impact(a, b, pp, pn, kr, mu, p, th, h, v_rest, tol)):
+                    continue  # contact_apply resolves it within the tolerance
+                if th == 0.0:
                     vc = abs(vn0)
                 else:
-                    for _ in range(60):
-                        mid = 0.5 * (lo + hi)
-                        if _hermite(d0, s0, d1, s1, mid) >= 0:
-                            lo = mid
-                        else:
-                            hi = mid
-                    th = hi
-                    vc = abs(_hermite_slope(d0, s0, d1, s1, th)) / h
+                    vc = abs(_hermite_slope(d0, vn0 * h, d1, vn1 * h, th)) / h
                 cut = th * h + (0.5 * tol / vc if vc > 0 else np.inf)
                 if cut < best:
                     best = cut
@@ -310,13 +373,19 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
     A particle resting at the step's start (``_contact_scales``) stays in
     resting contact: its normal velocity goes to 0 and friction acts with
     the impulse the plane gave over the step, drift ``h / 2`` as for the
-    fixed-step Runge-Kutta methods.  Any other contact is an impact at the
-    step's end (``contact_cut`` put it there): it bounces unless its normal
-    speed is below the step-independent ``v_rest``, with no drift.
-    ``buf``: a work array of 3 values in the state's dtype (for the casts,
+    fixed-step Runge-Kutta methods.  Any other particle that ends behind a
+    plane hit it within the step: the state at the impact is the cubic
+    Hermite interpolant of the step at its first root, the collision acts
+    there (it bounces unless its normal speed is below the step-independent
+    ``v_rest``; no drift), and the rest of the step follows with the step's
+    mean acceleration (exact under constant acceleration; ``contact_cut``
+    keeps the steps where that is off by more than the tolerance short);
+    should that end behind the plane, it rests there.
+    ``buf``: a work array of 8 values in the state's dtype (for the casts,
     so that float32 stays float32 in ``collide_one``)."""
     a = np.empty(6)
     b = np.empty(6)
+    xc = np.empty(6)
     for i in range(xs.shape[1]):
         if inv_mass[i] == 0:
             continue
@@ -325,16 +394,46 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
             for c in range(3):
                 b[c] = np.float64(xs[c, i])
                 b[3 + c] = np.float64(vs[c, i])
+            px, py, pz = np.float64(pp[p, 0]), np.float64(pp[p, 1]), np.float64(pp[p, 2])
             nx, ny, nz = np.float64(pn[p, 0]), np.float64(pn[p, 1]), np.float64(pn[p, 2])
             tol, d0, vn0, d1, vn1, v_rest, resting = _contact_scales(
-                a, b, nx, ny, nz, np.float64(pp[p, 0]), np.float64(pp[p, 1]),
-                np.float64(pp[p, 2]), h, rtol, atol)
-            buf[0] = np.inf if resting else v_rest
-            buf[1] = 0.5 * h if resting else 0.0
-            x, y, z, vx, vy, vz = collide_one(
-                xs[0, i], xs[1, i], xs[2, i], vs[0, i], vs[1, i], vs[2, i],
-                pp[p, 0], pp[p, 1], pp[p, 2], pn[p, 0], pn[p, 1], pn[p, 2],
-                kr[p], mu[p], buf[0], buf[1])
+                a, b, nx, ny, nz, px, py, pz, h, rtol, atol)
+            if resting or not d1 <= 0:
+                buf[0] = np.inf if resting else v_rest
+                buf[1] = 0.5 * h if resting else 0.0
+                x, y, z, vx, vy, vz = collide_one(
+                    xs[0, i], xs[1, i], xs[2, i], vs[0, i], vs[1, i], vs[2, i],
+                    pp[p, 0], pp[p, 1], pp[p, 2], pn[p, 0], pn[p, 1], pn[p, 2],
+                    kr[p], mu[p], buf[0], buf[1])
+            else:
+                th = _crossing(d0, vn0 * h, d1, vn1 * h)
+                for c in range(3):
+                    xc[c] = _hermite(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th)
+                    xc[3 + c] = _hermite_slope(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th) / h
+                buf[0] = v_rest
+                buf[1] = 0.0
+                for c in range(6):
+                    buf[2 + c] = xc[c]  # the impact state, cast to the state's dtype
+                x, y, z, vx, vy, vz = collide_one(
+                    buf[2], buf[3], buf[4], buf[5], buf[6], buf[7],
+                    pp[p, 0], pp[p, 1], pp[p, 2], pn[p, 0], pn[p, 1], pn[p, 2],
+                    kr[p], mu[p], buf[0], buf[1])
+                rest = (1.0 - th) * h
+                ax = (b[3] - a[3]) / h
+                ay = (b[4] - a[4]) / h
+                az = (b[5] - a[5]) / h
+                x = x + vx * rest + 0.5 * ax * rest * rest
+                y = y + vy * rest + 0.5 * ay * rest * rest
+                z = z + vz * rest + 0.5 * az * rest * rest
+                vx = vx + ax * rest
+                vy = vy + ay * rest
+                vz = vz + az * rest
+                buf[0] = np.inf
+                buf[1] = 0.5 * rest
+                x, y, z, vx, vy, vz = collide_one(
+                    x, y, z, vx, vy, vz,
+                    pp[p, 0], pp[p, 1], pp[p, 2], pn[p, 0], pn[p, 1], pn[p, 2],
+                    kr[p], mu[p], buf[0], buf[1])
             xs[0, i] = x
             xs[1, i] = y
             xs[2, i] = z
