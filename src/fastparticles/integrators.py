@@ -313,7 +313,8 @@ class Guard:
         (``stable_dt``; restitution <= 1 and friction never add speed), and
         ``|x|`` by at most ``|v| dt`` (twice that for the contact and friction
         corrections).  From the last scan's maxima (``State.scan_max``, None
-        after x or v are set) such steps need neither snapshot nor scan."""
+        after x or v are set; ``run_fused`` scans at the start of each call)
+        such steps need no snapshot."""
         known = self.state.scan_max
         if known is None or not self.dt <= stability.stable_dt(plan, self.method):
             return None
@@ -383,8 +384,16 @@ class Guard:
         out0 = st.work("guard.out0", (ns, 3), np.float64)
         out1 = st.work("guard.out1", (ns, 3), np.float64)
         dt = self.dt
-        if self.vlim is None and st.scan_max is None:
-            # A read-only scan (no snapshot memory) to learn the maxima.
+        if self.vlim is None and (st.scan_max is None or self.steps == 0):
+            # A read-only scan (no snapshot memory) to learn the maxima, at
+            # the start of every call: values written into the scene.x /
+            # scene.v views since the last call (NaN, or finite but absurd)
+            # reach no setter, so the bounds carried in State.scan_max cannot
+            # be trusted across calls.  Within a call no one writes between
+            # chunks.  A bad start takes the guarded path below, which puts
+            # the state back and raises.  (Folding this scan into the plain
+            # kernel cannot work: its blocks are stepped before the last
+            # block is read, and there is no snapshot to go back to.)
             xmax, vmax, bad = self._scan(st.xs, st.vs, self.out)
             st.scan_max = None if bad else (xmax, vmax)
         bounds = self._bounds_if_safe(plan, c) if self.vlim is None else None
