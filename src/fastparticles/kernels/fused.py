@@ -19,7 +19,7 @@ values equal those of the step-by-step path (``tests/test_fused.py``).
 """
 
 from .._jit import jit, prange, twin
-from .collisions import collide_one
+from .collisions import collide_one, corner
 
 #: Particles per cache block: 8 rows of 512 float64 values are 32 KiB.
 BLOCK = 512
@@ -254,6 +254,12 @@ def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits0):
         if hits:
             _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz, kr[p], mu[p], v_rest,
                            drift)
+    if pp.shape[0] > 1:
+        # Where planes meet, one plane's correction can push a particle
+        # through another: see collisions.corner (same code as collisions.planes).
+        for i in range(x.shape[0]):
+            if w[i] != 0:
+                corner(x, y, z, vx, vy, vz, i, pp, pn)
 
 
 @jit
