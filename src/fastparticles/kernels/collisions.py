@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+
 from .._jit import jit, prange, twin
 
 
@@ -76,41 +78,27 @@ def collide_all(x, y, z, vx, vy, vz, pp, pn, kr, mu, v_rest, drift):
     return x, y, z, vx, vy, vz
 
 
-#: Slack of the corner test, in units of the dtype's epsilon times the
-#: magnitudes involved: a single projection leaves ``d`` a few ulps below 0.
-_SLACK = 16.0
-
-
 @jit
-def _eps(X):
-    # The dtype's epsilon without a float literal in the dtype's arithmetic
-    # (the corner code computes in float64 and stores back in the dtype).
-    return 2.220446049250313e-16 if X.itemsize == 8 else 1.1920928955078125e-07
-
-
-@jit
-def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, eps):
+def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack):
     """Whether y satisfies every constraint of the set: all planes
     ``N.(y - P) >= 0`` (``homog`` False), or, for velocities (``homog``
     True), ``N.y >= 0`` for the planes the point ``a`` touches (within
-    ``tol_a``); each within rounding."""
+    ``tol_a``); each within ``slack`` (a few ulps) of the magnitudes."""
     ym = abs(yx) + abs(yy) + abs(yz)
     for j in range(pp.shape[0]):
-        nx = float(pn[j, 0])
-        ny = float(pn[j, 1])
-        nz = float(pn[j, 2])
+        nx = pn[j, 0]
+        ny = pn[j, 1]
+        nz = pn[j, 2]
         if homog:
-            da = (nx * (ax - float(pp[j, 0])) + ny * (ay - float(pp[j, 1]))
-                  + nz * (az - float(pp[j, 2])))
-            if da > tol_a:
+            if not _in_set(j, pp, pn, homog, ax, ay, az, tol_a):
                 continue
-            if nx * yx + ny * yy + nz * yz < -_SLACK * eps * ym:
+            if nx * yx + ny * yy + nz * yz < -slack * ym:
                 return False
         else:
-            px = float(pp[j, 0])
-            py = float(pp[j, 1])
-            pz = float(pp[j, 2])
-            tol = _SLACK * eps * (ym + abs(px) + abs(py) + abs(pz))
+            px = pp[j, 0]
+            py = pp[j, 1]
+            pz = pp[j, 2]
+            tol = slack * (ym + abs(px) + abs(py) + abs(pz))
             if nx * (yx - px) + ny * (yy - py) + nz * (yz - pz) < -tol:
                 return False
     return True
@@ -118,87 +106,91 @@ def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, eps):
 
 @jit
 def _in_set(j, pp, pn, homog, ax, ay, az, tol_a):
+    """Whether constraint j belongs to the set (see ``_feasible``)."""
     if not homog:
         return True
-    da = (float(pn[j, 0]) * (ax - float(pp[j, 0])) + float(pn[j, 1]) * (ay - float(pp[j, 1]))
-          + float(pn[j, 2]) * (az - float(pp[j, 2])))
+    da = pn[j, 0] * (ax - pp[j, 0]) + pn[j, 1] * (ay - pp[j, 1]) + pn[j, 2] * (az - pp[j, 2])
     return da <= tol_a
 
 
 @jit
-def _rhs(j, pp, pn, homog):
+def _rhs(j, pp, pn, homog, zero):
+    """Constraint j as ``N.y >= rhs``."""
     if homog:
-        return 0.0
-    return (float(pn[j, 0]) * float(pp[j, 0]) + float(pn[j, 1]) * float(pp[j, 1])
-            + float(pn[j, 2]) * float(pp[j, 2]))
+        return zero
+    return pn[j, 0] * pp[j, 0] + pn[j, 1] * pp[j, 1] + pn[j, 2] * pp[j, 2]
 
 
 @jit
-def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, eps):
-    """The point of the set (see ``_feasible``) nearest to q, in float64:
-    the exact Euclidean projection onto an intersection of half-spaces.
+def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
+    """The point of the set (see ``_feasible``) nearest to q: the exact
+    Euclidean projection onto an intersection of half-spaces.
 
     The projection lies on the intersection of the boundaries of some subset
     of at most 3 constraints with independent normals (the KKT conditions),
-    so the nearest feasible one of the projections onto every such subset's
-    plane, line or point is it.  O(P^3) candidates for P planes, a bounded
-    amount of work; this runs only for particles in corners.  Returns
-    ``(found, yx, yy, yz)``; ``found`` is False when no candidate is
-    feasible (an empty allowed region)."""
+    so it is the nearest feasible one of the projections onto every such
+    subset's plane, line or point.  O(P^3) candidates for P planes: bounded
+    work, and only for particles in corners.  Arithmetic in the dtype (no
+    float literals).  Returns ``(found, yx, yy, yz)``; ``found`` is False
+    when no candidate is feasible (an empty allowed region)."""
     P = pp.shape[0]
-    best = math.inf
+    zero = slack - slack
+    one = slack / slack
+    if homog and _feasible(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
+        return True, qx, qy, qz
+    found = False
+    best = zero
     bx = qx
     by = qy
     bz = qz
-    if homog and _feasible(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, eps):
-        return True, qx, qy, qz
     for a in range(P):
         if not _in_set(a, pp, pn, homog, ax, ay, az, tol_a):
             continue
-        ax_ = float(pn[a, 0])
-        ay_ = float(pn[a, 1])
-        az_ = float(pn[a, 2])
-        ba = _rhs(a, pp, pn, homog)
+        ax_ = pn[a, 0]
+        ay_ = pn[a, 1]
+        az_ = pn[a, 2]
+        ba = _rhs(a, pp, pn, homog, zero)
         ra = ax_ * qx + ay_ * qy + az_ * qz - ba
         yx = qx - ra * ax_
         yy = qy - ra * ay_
         yz = qz - ra * az_
-        dist = (yx - qx) ** 2 + (yy - qy) ** 2 + (yz - qz) ** 2
-        if dist < best and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, eps):
-            best, bx, by, bz = dist, yx, yy, yz
+        dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
+        if ((not found or dist < best)
+                and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
+            found, best, bx, by, bz = True, dist, yx, yy, yz
         for b in range(a + 1, P):
             if not _in_set(b, pp, pn, homog, ax, ay, az, tol_a):
                 continue
-            bx_ = float(pn[b, 0])
-            by_ = float(pn[b, 1])
-            bz_ = float(pn[b, 2])
-            bb = _rhs(b, pp, pn, homog)
+            bx_ = pn[b, 0]
+            by_ = pn[b, 1]
+            bz_ = pn[b, 2]
+            bb = _rhs(b, pp, pn, homog, zero)
             rb = bx_ * qx + by_ * qy + bz_ * qz - bb
             c = ax_ * bx_ + ay_ * by_ + az_ * bz_
-            det = 1.0 - c * c
-            if det > 1e-10:  # else (anti)parallel: no line
+            det = one - c * c
+            if det > slack:  # else (anti)parallel: no line
                 la = (ra - c * rb) / det
                 lb = (rb - c * ra) / det
                 yx = qx - la * ax_ - lb * bx_
                 yy = qy - la * ay_ - lb * by_
                 yz = qz - la * az_ - lb * bz_
-                dist = (yx - qx) ** 2 + (yy - qy) ** 2 + (yz - qz) ** 2
-                if dist < best and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a,
-                                             eps):
-                    best, bx, by, bz = dist, yx, yy, yz
+                dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
+                if ((not found or dist < best)
+                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
+                    found, best, bx, by, bz = True, dist, yx, yy, yz
             for e in range(b + 1, P):
                 if not _in_set(e, pp, pn, homog, ax, ay, az, tol_a):
                     continue
-                ex_ = float(pn[e, 0])
-                ey_ = float(pn[e, 1])
-                ez_ = float(pn[e, 2])
-                be = _rhs(e, pp, pn, homog)
+                ex_ = pn[e, 0]
+                ey_ = pn[e, 1]
+                ez_ = pn[e, 2]
+                be = _rhs(e, pp, pn, homog, zero)
                 # The corner point: Cramer's rule with the normals as rows.
                 cx = by_ * ez_ - bz_ * ey_  # nb x ne
                 cy = bz_ * ex_ - bx_ * ez_
                 cz = bx_ * ey_ - by_ * ex_
                 det3 = ax_ * cx + ay_ * cy + az_ * cz
-                if abs(det3) <= 1e-9:
+                if abs(det3) <= slack:
                     continue
                 dx = ey_ * az_ - ez_ * ay_  # ne x na
                 dy = ez_ * ax_ - ex_ * az_
@@ -209,19 +201,20 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, eps):
                 yx = (ba * cx + bb * dx + be * fx) / det3
                 yy = (ba * cy + bb * dy + be * fy) / det3
                 yz = (ba * cz + bb * dz + be * fz) / det3
-                dist = (yx - qx) ** 2 + (yy - qy) ** 2 + (yz - qz) ** 2
-                if dist < best and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a,
-                                             eps):
-                    best, bx, by, bz = dist, yx, yy, yz
-    return best < math.inf, bx, by, bz
+                dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
+                if ((not found or dist < best)
+                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
+                    found, best, bx, by, bz = True, dist, yx, yy, yz
+    return found, bx, by, bz
 
 
 @jit
 def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
     """Particle i after the planes were applied in order (``collide_all``):
     when it is still behind some plane (two or more planes meet, as in a
-    wedge or a box's corner, and one plane's correction pushed it through
-    another), put it on the allowed side of all of them, in place.
+    wedge or a box's corner, and one plane's correction, or friction's
+    position correction, pushed it through another), put it on the allowed
+    side of all of them, in place.
 
     The position becomes the nearest point of the allowed region (the exact
     projection onto the intersection of the half-spaces, ``_nearest``); then
@@ -231,42 +224,42 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
     friction were applied by ``collide_one`` as each plane was met; a plane
     the in-order pass could not satisfy gets a perfectly inelastic response.
 
-    A particle that is on the allowed side of every plane within rounding is
+    "Behind" means ``N.(x - P) < -16 eps (|x|_1 + |P|_1)`` (eps of the
+    dtype): a particle on the allowed side of every plane within that is
     not touched, so a particle that meets one plane at a time keeps the
     in-order result bit for bit.  When the allowed region is empty (say two
     planes facing apart that do not overlap) the particle is left where the
     in-order pass put it: finite, on the last plane's side.  NaN is left
-    alone (the guard reports it).
+    alone (the guard reports it).  Arithmetic in the dtype.
     """
-    eps = _eps(X)
-    qx = float(X[i])
-    qy = float(Y[i])
-    qz = float(Z[i])
+    eps = np.finfo(X.dtype).eps
+    two = eps / eps + eps / eps
+    four = two * two
+    slack = four * four * eps
+    qx = X[i]
+    qy = Y[i]
+    qz = Z[i]
     qm = abs(qx) + abs(qy) + abs(qz)
     behind = False
-    pm = 0.0
+    pm = eps - eps
     for j in range(pp.shape[0]):
-        px = float(pp[j, 0])
-        py = float(pp[j, 1])
-        pz = float(pp[j, 2])
+        px = pp[j, 0]
+        py = pp[j, 1]
+        pz = pp[j, 2]
         pm = max(pm, abs(px) + abs(py) + abs(pz))
-        d = float(pn[j, 0]) * (qx - px) + float(pn[j, 1]) * (qy - py) + float(pn[j, 2]) * (qz - pz)
-        behind |= d < -_SLACK * eps * (qm + abs(px) + abs(py) + abs(pz))
+        d = pn[j, 0] * (qx - px) + pn[j, 1] * (qy - py) + pn[j, 2] * (qz - pz)
+        behind |= d < -slack * (qm + abs(px) + abs(py) + abs(pz))
     if not behind:
         return
-    found, yx, yy, yz = _nearest(qx, qy, qz, pp, pn, False, qx, qy, qz, 0.0, eps)
+    found, yx, yy, yz = _nearest(qx, qy, qz, pp, pn, False, qx, qy, qz, eps - eps, slack)
     if not found:
         return
     X[i] = yx
     Y[i] = yy
     Z[i] = yz
-    # The planes touched: those the (stored) new position is on, within rounding.
-    ax = float(X[i])
-    ay = float(Y[i])
-    az = float(Z[i])
-    tol_a = 4.0 * _SLACK * eps * (abs(ax) + abs(ay) + abs(az) + qm + pm)
-    found, ux, uy, uz = _nearest(float(VX[i]), float(VY[i]), float(VZ[i]), pp, pn, True,
-                                 ax, ay, az, tol_a, eps)
+    # The planes touched: those the new position is on, within rounding.
+    tol_a = four * slack * (abs(yx) + abs(yy) + abs(yz) + qm + pm)
+    found, ux, uy, uz = _nearest(VX[i], VY[i], VZ[i], pp, pn, True, yx, yy, yz, tol_a, slack)
     if found:
         VX[i] = ux
         VY[i] = uy
