@@ -93,3 +93,60 @@ def test_closed_box_quick(method):
 @pytest.mark.parametrize("method", METHODS)
 def test_closed_box_full(method):
     _box(5000, 2000, method, speed=3000.0)
+
+
+# -- several planes at once: wedges and skewed boxes ---------------------------------
+def _corner_planes(kind):
+    """(points (P, 3), unit normals (P, 3)) of an acute region."""
+    if kind == "wedge60":  # a 60 degree wedge along y
+        h = np.radians(30.0)
+        nrm = np.array([[np.cos(h), 0.0, np.sin(h)], [-np.cos(h), 0.0, np.sin(h)]])
+    elif kind == "tilted":  # normals (+-1, 0, 0.1): an 11.4 degree wedge
+        nrm = np.array([[1.0, 0.0, 0.1], [-1.0, 0.0, 0.1]])
+    else:  # a skewed box: 3 pairs of faces, non-orthogonal, 0.5 m apart
+        e = np.array([[1.0, 0.0, 0.0], [0.4, 1.0, 0.0], [0.3, -0.5, 1.0]])
+        e /= np.linalg.norm(e, axis=1)[:, None]
+        nrm = np.concatenate([e, -e])
+        pts = np.concatenate([np.zeros((3, 3)), 0.5 * e])
+        return pts + 0.25, nrm
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    return np.tile([0.1, -0.2, 0.05], (2, 1)), nrm
+
+
+def _corners(kind, n, steps, method, speed):
+    rng = np.random.default_rng(n + steps)
+    pts, nrm = _corner_planes(kind)
+    if kind == "box":
+        x = 0.25 + 0.25 * (nrm[:3].sum(axis=0) / 3) + 0.05 * rng.normal(size=(n, 3))
+        v = speed * rng.normal(size=(n, 3))
+    else:
+        x = pts[0] + np.column_stack([0.01 * rng.normal(size=n), rng.random(n),
+                                      0.05 + rng.random(n)])
+        v = speed * np.column_stack([rng.normal(size=n), 0.2 * rng.normal(size=n),
+                                     -1.0 - rng.random(n)])
+    s = fp.Scene()
+    s.add_particles(x, v=v, mass=0.2)
+    s.add(fp.Gravity((0.2, 0.0, -9.81)))
+    for j in range(len(pts)):
+        s.add(fp.Plane(point=pts[j], normal=nrm[j], restitution=(0.9, 0.4)[j % 2],
+                       friction=(0.0, 0.3)[j % 2]))
+    for _ in range(steps):
+        s.step(1e-3, n=1, method=method, rtol=1e-3, atol=1e-6)
+        d = np.einsum("ipk,pk->ip", s.x[:, None, :] - pts[None], nrm)
+        tol = 1e-13 * max(1.0, np.abs(s.x).max())
+        assert d.min() >= -tol, (method, kind, d.min())
+    assert np.all(np.isfinite(s.v))
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("kind", ["wedge60", "tilted", "box"])
+def test_corners_quick(method, kind):
+    _corners(kind, 2000, 20, method, speed=5.0)
+
+
+@STRESS
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("kind", ["wedge60", "tilted", "box"])
+@pytest.mark.parametrize("speed", [1.0, 1e2, 1e4])
+def test_corners_full(method, kind, speed):
+    _corners(kind, 20000, 300, method, speed=speed)
