@@ -215,3 +215,16 @@ def test_corner_same_in_serial_and_parallel_kernels(mode, monkeypatch):
     s = scene(planes, x, v, "generic")
     s.step(2e-3, n=30, method="euler")
     assert s.x.tobytes() == ref.x.tobytes() and s.v.tobytes() == ref.v.tobytes()
+
+
+@pytest.mark.parametrize("kind", ["box", "wedge20"])
+@pytest.mark.parametrize("method", FUSED)
+def test_fused_and_generic_paths_agree_in_corners(kind, method):
+    """The fused kernels and collisions.planes run the same corner code: the
+    same bits (n = 700 spans two fused blocks)."""
+    rng = np.random.default_rng(31)
+    planes, x, v = setup(kind, rng, n=700)
+    a, b = scene(planes, x, v, "fused"), scene(planes, x, v, "generic")
+    for s in (a, b):
+        s.step(2e-3, n=50, method=method)
+    assert a.x.tobytes() == b.x.tobytes() and a.v.tobytes() == b.v.tobytes()

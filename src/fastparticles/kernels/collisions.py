@@ -246,9 +246,11 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
         px = pp[j, 0]
         py = pp[j, 1]
         pz = pp[j, 2]
-        pm = max(pm, abs(px) + abs(py) + abs(pz))
+        pj = abs(px) + abs(py) + abs(pz)
+        pm = max(pm, pj)
+        # The same test, operation for operation, as kernels.fused._behind.
         d = pn[j, 0] * (qx - px) + pn[j, 1] * (qy - py) + pn[j, 2] * (qz - pz)
-        behind |= d < -slack * (qm + abs(px) + abs(py) + abs(pz))
+        behind |= d < -slack * (qm + pj)
     if not behind:
         return
     found, yx, yy, yz = _nearest(qx, qy, qz, pp, pn, False, qx, qy, qz, eps - eps, slack)

@@ -18,6 +18,8 @@ The arithmetic is the generic path's, operation for operation (gravity
 values equal those of the step-by-step path (``tests/test_fused.py``).
 """
 
+import numpy as np
+
 from .._jit import jit, prange, twin
 from .collisions import collide_one, corner
 
@@ -254,12 +256,41 @@ def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits0):
         if hits:
             _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz, kr[p], mu[p], v_rest,
                            drift)
-    if pp.shape[0] > 1:
+    if pp.shape[0] > 1 and _behind(x, y, z, w, pp, pn):
         # Where planes meet, one plane's correction can push a particle
-        # through another: see collisions.corner (same code as collisions.planes).
+        # through another: see collisions.corner (as in collisions.planes).
         for i in range(x.shape[0]):
             if w[i] != 0:
                 corner(x, y, z, vx, vy, vz, i, pp, pn)
+
+
+@jit
+def _behind(X, Y, Z, inv_mass, pp, pn):
+    """Whether some free particle of the block is behind some plane by more
+    than rounding: ``collisions.corner``'s test, operation for operation,
+    as vectorised loops (one per plane), so a block with no particle in a
+    corner costs a few contact tests."""
+    eps = np.finfo(X.dtype).eps
+    two = eps / eps + eps / eps
+    four = two * two
+    slack = four * four * eps
+    count = 0
+    for p in range(pp.shape[0]):
+        px = pp[p, 0]
+        py = pp[p, 1]
+        pz = pp[p, 2]
+        nx = pn[p, 0]
+        ny = pn[p, 1]
+        nz = pn[p, 2]
+        pm = abs(px) + abs(py) + abs(pz)
+        for i in range(X.shape[0]):
+            qx = X[i]
+            qy = Y[i]
+            qz = Z[i]
+            qm = abs(qx) + abs(qy) + abs(qz)
+            d = nx * (qx - px) + ny * (qy - py) + nz * (qz - pz)
+            count += (d < -slack * (qm + pm)) & (inv_mass[i] != 0)
+    return count > 0
 
 
 @jit
