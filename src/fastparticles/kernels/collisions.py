@@ -122,6 +122,46 @@ def _rhs(j, pp, pn, homog, zero):
 
 
 @jit
+def _proj1(qx, qy, qz, ax, ay, az, ba):
+    """q projected onto the plane ``a.y = ba``."""
+    ra = ax * qx + ay * qy + az * qz - ba
+    return qx - ra * ax, qy - ra * ay, qz - ra * az
+
+
+@jit
+def _proj2(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, det):
+    """q projected onto the line ``a.y = ba, b.y = bb`` (unit a, b;
+    ``det = 1 - (a.b)^2 > 0``)."""
+    c = ax * bx + ay * by + az * bz
+    ra = ax * qx + ay * qy + az * qz - ba
+    rb = bx * qx + by * qy + bz * qz - bb
+    la = (ra - c * rb) / det
+    lb = (rb - c * ra) / det
+    return qx - la * ax - lb * bx, qy - la * ay - lb * by, qz - la * az - lb * bz
+
+
+@jit
+def _proj3(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, ex, ey, ez, be, det3):
+    """The point ``a.y = ba, b.y = bb, e.y = be`` as ``q - N^-1 (N q - rhs)``
+    (Cramer's rule, the normals as the rows of N, ``det3 = det N != 0``)."""
+    ra = ax * qx + ay * qy + az * qz - ba
+    rb = bx * qx + by * qy + bz * qz - bb
+    re = ex * qx + ey * qy + ez * qz - be
+    cx = by * ez - bz * ey  # b x e
+    cy = bz * ex - bx * ez
+    cz = bx * ey - by * ex
+    dx = ey * az - ez * ay  # e x a
+    dy = ez * ax - ex * az
+    dz = ex * ay - ey * ax
+    fx = ay * bz - az * by  # a x b
+    fy = az * bx - ax * bz
+    fz = ax * by - ay * bx
+    return (qx - (ra * cx + rb * dx + re * fx) / det3,
+            qy - (ra * cy + rb * dy + re * fy) / det3,
+            qz - (ra * cz + rb * dz + re * fz) / det3)
+
+
+@jit
 def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
     """The point of the set (see ``_feasible``) nearest to q: the exact
     Euclidean projection onto an intersection of half-spaces.
@@ -129,10 +169,14 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
     The projection lies on the intersection of the boundaries of some subset
     of at most 3 constraints with independent normals (the KKT conditions),
     so it is the nearest feasible one of the projections onto every such
-    subset's plane, line or point.  O(P^3) candidates for P planes: bounded
-    work, and only for particles in corners.  Arithmetic in the dtype (no
-    float literals).  Returns ``(found, yx, yy, yz)``; ``found`` is False
-    when no candidate is feasible (an empty allowed region)."""
+    subset's plane, line or point.  Each projection is taken twice, the
+    second time from the first's result: far from the corner, or in an acute
+    one, the first leaves rounding errors of the size of the distance moved
+    (divided by the conditioning), the second brings them down to a few ulps
+    of the result.  O(P^3) candidates for P planes: bounded work, and only
+    for particles in corners.  Arithmetic in the dtype (no float literals).
+    Returns ``(found, yx, yy, yz)``; ``found`` is False when no candidate
+    is feasible (an empty allowed region)."""
     P = pp.shape[0]
     zero = slack - slack
     one = slack / slack
@@ -150,10 +194,8 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
         ay_ = pn[a, 1]
         az_ = pn[a, 2]
         ba = _rhs(a, pp, pn, homog, zero)
-        ra = ax_ * qx + ay_ * qy + az_ * qz - ba
-        yx = qx - ra * ax_
-        yy = qy - ra * ay_
-        yz = qz - ra * az_
+        yx, yy, yz = _proj1(qx, qy, qz, ax_, ay_, az_, ba)
+        yx, yy, yz = _proj1(yx, yy, yz, ax_, ay_, az_, ba)
         dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
         if ((not found or dist < best)
                 and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
@@ -165,15 +207,11 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
             by_ = pn[b, 1]
             bz_ = pn[b, 2]
             bb = _rhs(b, pp, pn, homog, zero)
-            rb = bx_ * qx + by_ * qy + bz_ * qz - bb
             c = ax_ * bx_ + ay_ * by_ + az_ * bz_
             det = one - c * c
             if det > slack:  # else (anti)parallel: no line
-                la = (ra - c * rb) / det
-                lb = (rb - c * ra) / det
-                yx = qx - la * ax_ - lb * bx_
-                yy = qy - la * ay_ - lb * by_
-                yz = qz - la * az_ - lb * bz_
+                yx, yy, yz = _proj2(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
+                yx, yy, yz = _proj2(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
                 dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
                 if ((not found or dist < best)
                         and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
@@ -185,22 +223,14 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
                 ey_ = pn[e, 1]
                 ez_ = pn[e, 2]
                 be = _rhs(e, pp, pn, homog, zero)
-                # The corner point: Cramer's rule with the normals as rows.
-                cx = by_ * ez_ - bz_ * ey_  # nb x ne
-                cy = bz_ * ex_ - bx_ * ez_
-                cz = bx_ * ey_ - by_ * ex_
-                det3 = ax_ * cx + ay_ * cy + az_ * cz
+                det3 = (ax_ * (by_ * ez_ - bz_ * ey_) + ay_ * (bz_ * ex_ - bx_ * ez_)
+                        + az_ * (bx_ * ey_ - by_ * ex_))
                 if abs(det3) <= slack:
                     continue
-                dx = ey_ * az_ - ez_ * ay_  # ne x na
-                dy = ez_ * ax_ - ex_ * az_
-                dz = ex_ * ay_ - ey_ * ax_
-                fx = ay_ * bz_ - az_ * by_  # na x nb
-                fy = az_ * bx_ - ax_ * bz_
-                fz = ax_ * by_ - ay_ * bx_
-                yx = (ba * cx + bb * dx + be * fx) / det3
-                yy = (ba * cy + bb * dy + be * fy) / det3
-                yz = (ba * cz + bb * dz + be * fz) / det3
+                yx, yy, yz = _proj3(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
+                                    ex_, ey_, ez_, be, det3)
+                yx, yy, yz = _proj3(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
+                                    ex_, ey_, ez_, be, det3)
                 dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
                 if ((not found or dist < best)
                         and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
