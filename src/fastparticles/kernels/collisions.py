@@ -79,7 +79,7 @@ def collide_all(x, y, z, vx, vy, vz, pp, pn, kr, mu, v_rest, drift):
 
 
 @jit
-def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack):
+def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm):
     """Whether y satisfies every constraint of the set: all planes
     ``N.(y - P) >= 0`` (``homog`` False), or, for velocities (``homog``
     True), ``N.y >= 0`` for the planes the point ``a`` touches (within
@@ -92,7 +92,9 @@ def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack):
         if homog:
             if not _in_set(j, pp, pn, homog, ax, ay, az, tol_a):
                 continue
-            if nx * yx + ny * yy + nz * yz < -slack * ym:
+            # Relative to |q| too: a velocity projected to (about) 0 keeps
+            # rounding errors of the size of |q| eps, not of |y| eps.
+            if nx * yx + ny * yy + nz * yz < -slack * (ym + qm):
                 return False
         else:
             px = pp[j, 0]
@@ -180,7 +182,8 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
     P = pp.shape[0]
     zero = slack - slack
     one = slack / slack
-    if homog and _feasible(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
+    qm = abs(qx) + abs(qy) + abs(qz)
+    if homog and _feasible(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack, zero):
         return True, qx, qy, qz
     found = False
     best = zero
@@ -198,7 +201,7 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
         yx, yy, yz = _proj1(yx, yy, yz, ax_, ay_, az_, ba)
         dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
         if ((not found or dist < best)
-                and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
+                and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm)):
             found, best, bx, by, bz = True, dist, yx, yy, yz
         for b in range(a + 1, P):
             if not _in_set(b, pp, pn, homog, ax, ay, az, tol_a):
@@ -214,7 +217,8 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
                 yx, yy, yz = _proj2(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
                 dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
                 if ((not found or dist < best)
-                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
+                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack,
+                                      qm)):
                     found, best, bx, by, bz = True, dist, yx, yy, yz
             for e in range(b + 1, P):
                 if not _in_set(e, pp, pn, homog, ax, ay, az, tol_a):
@@ -233,7 +237,8 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
                                     ex_, ey_, ez_, be, det3)
                 dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
                 if ((not found or dist < best)
-                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack)):
+                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack,
+                                      qm)):
                     found, best, bx, by, bz = True, dist, yx, yy, yz
     return found, bx, by, bz
 
@@ -255,9 +260,11 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
     the in-order pass could not satisfy gets a perfectly inelastic response.
 
     "Behind" means ``N.(x - P) < -16 eps (|x|_1 + |P|_1)`` (eps of the
-    dtype): a particle on the allowed side of every plane within that is
-    not touched, so a particle that meets one plane at a time keeps the
-    in-order result bit for bit.  When the allowed region is empty (say two
+    dtype); a particle on two or more planes (within 64 eps of the same
+    scale) whose velocity goes into one of them (``N.v < -16 eps |v|_1``)
+    gets the velocity part alone.  Any other particle is not touched, so a
+    particle that meets one plane at a time keeps the in-order result bit
+    for bit.  When the allowed region is empty (say two
     planes facing apart that do not overlap) the particle is left where the
     in-order pass put it: finite, on the last plane's side.  NaN is left
     alone (the guard reports it).  Arithmetic in the dtype.
@@ -270,28 +277,46 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
     qy = Y[i]
     qz = Z[i]
     qm = abs(qx) + abs(qy) + abs(qz)
+    ux = VX[i]
+    uy = VY[i]
+    uz = VZ[i]
+    um = abs(ux) + abs(uy) + abs(uz)
     behind = False
+    inward = False
+    touching = 0
     pm = eps - eps
     for j in range(pp.shape[0]):
         px = pp[j, 0]
         py = pp[j, 1]
         pz = pp[j, 2]
+        nx = pn[j, 0]
+        ny = pn[j, 1]
+        nz = pn[j, 2]
         pj = abs(px) + abs(py) + abs(pz)
         pm = max(pm, pj)
-        # The same test, operation for operation, as kernels.fused._behind.
-        d = pn[j, 0] * (qx - px) + pn[j, 1] * (qy - py) + pn[j, 2] * (qz - pz)
+        # The same tests, operation for operation, as kernels.fused._behind.
+        d = nx * (qx - px) + ny * (qy - py) + nz * (qz - pz)
         behind |= d < -slack * (qm + pj)
-    if not behind:
+        touch = d <= four * slack * (qm + pj)
+        touching += touch
+        inward |= touch & (nx * ux + ny * uy + nz * uz < -slack * um)
+    # Behind a plane; or on two or more planes and moving into one of them
+    # (one plane's response sent the velocity into another).
+    if not (behind or (touching > 1 and inward)):
         return
-    found, yx, yy, yz = _nearest(qx, qy, qz, pp, pn, False, qx, qy, qz, eps - eps, slack)
-    if not found:
-        return
-    X[i] = yx
-    Y[i] = yy
-    Z[i] = yz
+    yx = qx
+    yy = qy
+    yz = qz
+    if behind:
+        found, yx, yy, yz = _nearest(qx, qy, qz, pp, pn, False, qx, qy, qz, eps - eps, slack)
+        if not found:
+            return
+        X[i] = yx
+        Y[i] = yy
+        Z[i] = yz
     # The planes touched: those the new position is on, within rounding.
     tol_a = four * slack * (abs(yx) + abs(yy) + abs(yz) + qm + pm)
-    found, ux, uy, uz = _nearest(VX[i], VY[i], VZ[i], pp, pn, True, yx, yy, yz, tol_a, slack)
+    found, ux, uy, uz = _nearest(ux, uy, uz, pp, pn, True, yx, yy, yz, tol_a, slack)
     if found:
         VX[i] = ux
         VY[i] = uy

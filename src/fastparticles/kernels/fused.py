@@ -243,7 +243,6 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
 def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits0):
     """Every plane, in order, against one block; ``hits0`` is the first
     plane's contact count, already taken by the integration loop."""
-    last = -1  # the last plane that moved a particle
     for p in range(pp.shape[0]):
         px = pp[p, 0]
         py = pp[p, 1]
@@ -255,31 +254,29 @@ def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits0):
         if p > 0:
             hits = _touching(x, y, z, w, px, py, pz, nx, ny, nz)
         if hits:
-            last = p
             _collide_block(x, y, z, vx, vy, vz, w, px, py, pz, nx, ny, nz, kr[p], mu[p], v_rest,
                            drift)
     # Where planes meet, one plane's correction can push a particle through
-    # another: see collisions.corner (as in collisions.planes).  Planes after
-    # the last one that moved a particle were tested on the final positions
-    # (no contact: d > 0), so corner would find nothing behind them.
-    if pp.shape[0] > 1 and last >= 0 and _behind(x, y, z, w, pp, pn, last + 1):
+    # another: see collisions.corner (as in collisions.planes).
+    if pp.shape[0] > 1 and _behind(x, y, z, vx, vy, vz, w, pp, pn):
         for i in range(x.shape[0]):
             if w[i] != 0:
                 corner(x, y, z, vx, vy, vz, i, pp, pn)
 
 
 @jit
-def _behind(X, Y, Z, inv_mass, pp, pn, upto):
-    """Whether some free particle of the block is behind one of the planes
-    ``0 .. upto - 1`` by more than rounding: ``collisions.corner``'s test,
-    operation for operation, as vectorised loops (one per plane), so a
-    block with no particle in a corner costs a few contact tests."""
+def _behind(X, Y, Z, VX, VY, VZ, inv_mass, pp, pn):
+    """Whether ``collisions.corner`` may have work in the block: some free
+    particle behind a plane by more than rounding, or on a plane and moving
+    into it (a superset of corner's tests, operation for operation), as
+    vectorised loops (one per plane), so a block with no particle in a
+    corner costs a few contact tests."""
     eps = np.finfo(X.dtype).eps
     two = eps / eps + eps / eps
     four = two * two
     slack = four * four * eps
     count = 0
-    for p in range(upto):
+    for p in range(pp.shape[0]):
         px = pp[p, 0]
         py = pp[p, 1]
         pz = pp[p, 2]
@@ -291,9 +288,15 @@ def _behind(X, Y, Z, inv_mass, pp, pn, upto):
             qx = X[i]
             qy = Y[i]
             qz = Z[i]
+            ux = VX[i]
+            uy = VY[i]
+            uz = VZ[i]
             qm = abs(qx) + abs(qy) + abs(qz)
+            um = abs(ux) + abs(uy) + abs(uz)
             d = nx * (qx - px) + ny * (qy - py) + nz * (qz - pz)
-            count += (d < -slack * (qm + pm)) & (inv_mass[i] != 0)
+            touch = d <= four * slack * (qm + pm)
+            inward = touch & (nx * ux + ny * uy + nz * uz < -slack * um)
+            count += ((d < -slack * (qm + pm)) | inward) & (inv_mass[i] != 0)
     return count > 0
 
 
