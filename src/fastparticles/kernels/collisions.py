@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+
 from .._jit import jit, prange, twin
 
 
@@ -76,6 +78,251 @@ def collide_all(x, y, z, vx, vy, vz, pp, pn, kr, mu, v_rest, drift):
     return x, y, z, vx, vy, vz
 
 
+@jit
+def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm):
+    """Whether y satisfies every constraint of the set: all planes
+    ``N.(y - P) >= 0`` (``homog`` False), or, for velocities (``homog``
+    True), ``N.y >= 0`` for the planes the point ``a`` touches (within
+    ``tol_a``); each within ``slack`` (a few ulps) of the magnitudes."""
+    ym = abs(yx) + abs(yy) + abs(yz)
+    for j in range(pp.shape[0]):
+        nx = pn[j, 0]
+        ny = pn[j, 1]
+        nz = pn[j, 2]
+        if homog:
+            if not _in_set(j, pp, pn, homog, ax, ay, az, tol_a):
+                continue
+            # Relative to |q| too: a velocity projected to (about) 0 keeps
+            # rounding errors of the size of |q| eps, not of |y| eps.
+            if nx * yx + ny * yy + nz * yz < -slack * (ym + qm):
+                return False
+        else:
+            px = pp[j, 0]
+            py = pp[j, 1]
+            pz = pp[j, 2]
+            tol = slack * (ym + abs(px) + abs(py) + abs(pz))
+            if nx * (yx - px) + ny * (yy - py) + nz * (yz - pz) < -tol:
+                return False
+    return True
+
+
+@jit
+def _in_set(j, pp, pn, homog, ax, ay, az, tol_a):
+    """Whether constraint j belongs to the set (see ``_feasible``)."""
+    if not homog:
+        return True
+    da = pn[j, 0] * (ax - pp[j, 0]) + pn[j, 1] * (ay - pp[j, 1]) + pn[j, 2] * (az - pp[j, 2])
+    return da <= tol_a
+
+
+@jit
+def _rhs(j, pp, pn, homog, zero):
+    """Constraint j as ``N.y >= rhs``."""
+    if homog:
+        return zero
+    return pn[j, 0] * pp[j, 0] + pn[j, 1] * pp[j, 1] + pn[j, 2] * pp[j, 2]
+
+
+@jit
+def _proj1(qx, qy, qz, ax, ay, az, ba):
+    """q projected onto the plane ``a.y = ba``."""
+    ra = ax * qx + ay * qy + az * qz - ba
+    return qx - ra * ax, qy - ra * ay, qz - ra * az
+
+
+@jit
+def _proj2(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, det):
+    """q projected onto the line ``a.y = ba, b.y = bb`` (unit a, b;
+    ``det = 1 - (a.b)^2 > 0``)."""
+    c = ax * bx + ay * by + az * bz
+    ra = ax * qx + ay * qy + az * qz - ba
+    rb = bx * qx + by * qy + bz * qz - bb
+    la = (ra - c * rb) / det
+    lb = (rb - c * ra) / det
+    return qx - la * ax - lb * bx, qy - la * ay - lb * by, qz - la * az - lb * bz
+
+
+@jit
+def _proj3(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, ex, ey, ez, be, det3):
+    """The point ``a.y = ba, b.y = bb, e.y = be`` as ``q - N^-1 (N q - rhs)``
+    (Cramer's rule, the normals as the rows of N, ``det3 = det N != 0``)."""
+    ra = ax * qx + ay * qy + az * qz - ba
+    rb = bx * qx + by * qy + bz * qz - bb
+    re = ex * qx + ey * qy + ez * qz - be
+    cx = by * ez - bz * ey  # b x e
+    cy = bz * ex - bx * ez
+    cz = bx * ey - by * ex
+    dx = ey * az - ez * ay  # e x a
+    dy = ez * ax - ex * az
+    dz = ex * ay - ey * ax
+    fx = ay * bz - az * by  # a x b
+    fy = az * bx - ax * bz
+    fz = ax * by - ay * bx
+    return (qx - (ra * cx + rb * dx + re * fx) / det3,
+            qy - (ra * cy + rb * dy + re * fy) / det3,
+            qz - (ra * cz + rb * dz + re * fz) / det3)
+
+
+@jit
+def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
+    """The point of the set (see ``_feasible``) nearest to q: the exact
+    Euclidean projection onto an intersection of half-spaces.
+
+    The projection lies on the intersection of the boundaries of some subset
+    of at most 3 constraints with independent normals (the KKT conditions),
+    so it is the nearest feasible one of the projections onto every such
+    subset's plane, line or point.  Each projection is taken twice, the
+    second time from the first's result: far from the corner, or in an acute
+    one, the first leaves rounding errors of the size of the distance moved
+    (divided by the conditioning), the second brings them down to a few ulps
+    of the result.  O(P^3) candidates for P planes: bounded work, and only
+    for particles in corners.  Arithmetic in the dtype (no float literals).
+    Returns ``(found, yx, yy, yz)``; ``found`` is False when no candidate
+    is feasible (an empty allowed region)."""
+    P = pp.shape[0]
+    zero = slack - slack
+    one = slack / slack
+    qm = abs(qx) + abs(qy) + abs(qz)
+    if homog and _feasible(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack, zero):
+        return True, qx, qy, qz
+    found = False
+    best = zero
+    bx = qx
+    by = qy
+    bz = qz
+    for a in range(P):
+        if not _in_set(a, pp, pn, homog, ax, ay, az, tol_a):
+            continue
+        ax_ = pn[a, 0]
+        ay_ = pn[a, 1]
+        az_ = pn[a, 2]
+        ba = _rhs(a, pp, pn, homog, zero)
+        yx, yy, yz = _proj1(qx, qy, qz, ax_, ay_, az_, ba)
+        yx, yy, yz = _proj1(yx, yy, yz, ax_, ay_, az_, ba)
+        dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
+        if ((not found or dist < best)
+                and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm)):
+            found, best, bx, by, bz = True, dist, yx, yy, yz
+        for b in range(a + 1, P):
+            if not _in_set(b, pp, pn, homog, ax, ay, az, tol_a):
+                continue
+            bx_ = pn[b, 0]
+            by_ = pn[b, 1]
+            bz_ = pn[b, 2]
+            bb = _rhs(b, pp, pn, homog, zero)
+            c = ax_ * bx_ + ay_ * by_ + az_ * bz_
+            det = one - c * c
+            if det > slack:  # else (anti)parallel: no line
+                yx, yy, yz = _proj2(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
+                yx, yy, yz = _proj2(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
+                dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
+                if ((not found or dist < best)
+                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack,
+                                      qm)):
+                    found, best, bx, by, bz = True, dist, yx, yy, yz
+            for e in range(b + 1, P):
+                if not _in_set(e, pp, pn, homog, ax, ay, az, tol_a):
+                    continue
+                ex_ = pn[e, 0]
+                ey_ = pn[e, 1]
+                ez_ = pn[e, 2]
+                be = _rhs(e, pp, pn, homog, zero)
+                det3 = (ax_ * (by_ * ez_ - bz_ * ey_) + ay_ * (bz_ * ex_ - bx_ * ez_)
+                        + az_ * (bx_ * ey_ - by_ * ex_))
+                if abs(det3) <= slack:
+                    continue
+                yx, yy, yz = _proj3(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
+                                    ex_, ey_, ez_, be, det3)
+                yx, yy, yz = _proj3(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
+                                    ex_, ey_, ez_, be, det3)
+                dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
+                if ((not found or dist < best)
+                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack,
+                                      qm)):
+                    found, best, bx, by, bz = True, dist, yx, yy, yz
+    return found, bx, by, bz
+
+
+@jit
+def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
+    """Particle i after the planes were applied in order (``collide_all``):
+    when it is still behind some plane (two or more planes meet, as in a
+    wedge or a box's corner, and one plane's correction, or friction's
+    position correction, pushed it through another), put it on the allowed
+    side of all of them, in place.
+
+    The position becomes the nearest point of the allowed region (the exact
+    projection onto the intersection of the half-spaces, ``_nearest``); then
+    the velocity loses its inward normal component for every plane the new
+    position touches (the projection onto the cone ``N.v >= 0`` of those
+    planes, which never adds speed: no energy is gained).  Restitution and
+    friction were applied by ``collide_one`` as each plane was met; a plane
+    the in-order pass could not satisfy gets a perfectly inelastic response.
+
+    "Behind" means ``N.(x - P) < -16 eps (|x|_1 + |P|_1)`` (eps of the
+    dtype); a particle on two or more planes (within 64 eps of the same
+    scale) whose velocity goes into one of them (``N.v < -16 eps |v|_1``)
+    gets the velocity part alone.  Any other particle is not touched, so a
+    particle that meets one plane at a time keeps the in-order result bit
+    for bit.  When the allowed region is empty (say two
+    planes facing apart that do not overlap) the particle is left where the
+    in-order pass put it: finite, on the last plane's side.  NaN is left
+    alone (the guard reports it).  Arithmetic in the dtype.
+    """
+    eps = np.finfo(X.dtype).eps
+    two = eps / eps + eps / eps
+    four = two * two
+    slack = four * four * eps
+    qx = X[i]
+    qy = Y[i]
+    qz = Z[i]
+    qm = abs(qx) + abs(qy) + abs(qz)
+    ux = VX[i]
+    uy = VY[i]
+    uz = VZ[i]
+    um = abs(ux) + abs(uy) + abs(uz)
+    behind = False
+    inward = False
+    touching = 0
+    pm = eps - eps
+    for j in range(pp.shape[0]):
+        px = pp[j, 0]
+        py = pp[j, 1]
+        pz = pp[j, 2]
+        nx = pn[j, 0]
+        ny = pn[j, 1]
+        nz = pn[j, 2]
+        pj = abs(px) + abs(py) + abs(pz)
+        pm = max(pm, pj)
+        # The same tests, operation for operation, as kernels.fused._behind.
+        d = nx * (qx - px) + ny * (qy - py) + nz * (qz - pz)
+        behind |= d < -slack * (qm + pj)
+        touch = d <= four * slack * (qm + pj)
+        touching += touch
+        inward |= touch & (nx * ux + ny * uy + nz * uz < -slack * um)
+    # Behind a plane; or on two or more planes and moving into one of them
+    # (one plane's response sent the velocity into another).
+    if not (behind or (touching > 1 and inward)):
+        return
+    yx = qx
+    yy = qy
+    yz = qz
+    if behind:
+        found, yx, yy, yz = _nearest(qx, qy, qz, pp, pn, False, qx, qy, qz, eps - eps, slack)
+        if not found:
+            return
+        X[i] = yx
+        Y[i] = yy
+        Z[i] = yz
+    # The planes touched: those the new position is on, within rounding.
+    tol_a = four * slack * (abs(yx) + abs(yy) + abs(yz) + qm + pm)
+    found, ux, uy, uz = _nearest(ux, uy, uz, pp, pn, True, yx, yy, yz, tol_a, slack)
+    if found:
+        VX[i] = ux
+        VY[i] = uy
+        VZ[i] = uz
+
+
 @twin
 def planes(xs, vs, inv_mass, pp, pn, kr, mu, v_rest, drift):
     """Collide every free particle with every plane, in place.
@@ -83,17 +330,26 @@ def planes(xs, vs, inv_mass, pp, pn, kr, mu, v_rest, drift):
     pp, pn (P, 3): plane points [m] and unit normals; kr, mu (P,);
     v_rest [m/s]: normal speeds below it end in resting contact;
     drift [s]: see ``collide_one``.
-    Pinned particles (inv_mass = 0) are left alone.
+    Pinned particles (inv_mass = 0) are left alone.  With two or more
+    planes, a particle the in-order pass leaves behind one of them is put
+    on the allowed side of all (``corner``).
     """
+    X = xs[0]
+    Y = xs[1]
+    Z = xs[2]
+    VX = vs[0]
+    VY = vs[1]
+    VZ = vs[2]
     for i in prange(xs.shape[1]):
         if inv_mass[i] == 0:
             continue
-        x, y, z, vx, vy, vz = collide_all(xs[0, i], xs[1, i], xs[2, i],
-                                          vs[0, i], vs[1, i], vs[2, i],
+        x, y, z, vx, vy, vz = collide_all(X[i], Y[i], Z[i], VX[i], VY[i], VZ[i],
                                           pp, pn, kr, mu, v_rest, drift)
-        xs[0, i] = x
-        xs[1, i] = y
-        xs[2, i] = z
-        vs[0, i] = vx
-        vs[1, i] = vy
-        vs[2, i] = vz
+        X[i] = x
+        Y[i] = y
+        Z[i] = z
+        VX[i] = vx
+        VY[i] = vy
+        VZ[i] = vz
+        if pp.shape[0] > 1:
+            corner(X, Y, Z, VX, VY, VZ, i, pp, pn)
