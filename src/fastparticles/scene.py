@@ -567,3 +567,23 @@ class Scene:
         return (f"Scene({self.n} particles, {self._dtype.name}, t={self.t:g}, "
                 f"{len(self.forces)} forces, {len(self.planes)} planes, "
                 f"{int(m.pinned.sum())} pinned)")
+
+
+# -- the internal interface (checkpoints, the CLI, tests and bench; not the
+# user's API): what other modules may know of a scene's insides.
+def model_of(scene):
+    """The scene's static :class:`~fastparticles.model.Model` (masses, pins,
+    forces, planes)."""
+    return scene._model
+
+
+def state_of(scene):
+    """The scene's per-step :class:`~fastparticles.state.State` (x, v, t, the
+    adaptive step, work arrays)."""
+    return scene._state
+
+
+def contents_changed(scene):
+    """Tell the scene that its model was changed from outside (a checkpoint
+    load): plans and estimates are rebuilt."""
+    scene._changed()
