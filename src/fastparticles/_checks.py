@@ -1,16 +1,45 @@
-"""Input checks at the Python boundary.
+"""Input checks: the one vocabulary of the API, scene files and the CLI.
 
 Each function takes a user value and the name of the field it came from, and
-returns a clean NumPy value or raises ``TypeError``/``ValueError`` naming that
-field and what is allowed.  Nothing here changes any state.
+returns a clean value or raises ``TypeError``/``ValueError`` whose message
+starts with that name: ``"<name>: <what is wrong>"``.  The Scene API passes
+its parameter names (``Plane.normal``), a scene file its key paths
+(``planes#2.normal``), the command line its options (``--dt``); each caller
+adds its own fix hint after the message.  Nothing here changes any state.
 """
 
+import difflib
 import numbers
 import operator
+import reprlib
 
 import numpy as np
 
 _NUMERIC_KINDS = "iuf"
+
+_REPR = reprlib.Repr()
+# A bad value is quoted in the message: short, and bounded however big or
+# deep the value is.
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlist = _REPR.maxdict = 6
+_REPR.maxlevel = 3
+
+
+def show(value):
+    """A bad value as a message quotes it: its type and a bounded repr."""
+    return _REPR.repr(value) if isinstance(value, str) else \
+        f"{type(value).__name__} {_REPR.repr(value)}"
+
+
+def short(value):
+    """A bounded repr of ``value`` (no type)."""
+    return _REPR.repr(value)
+
+
+def near(word, options):
+    """`` (did you mean 'x'?)`` for a near miss among ``options``, else ``""``."""
+    close = difflib.get_close_matches(str(word), list(options), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _as_array(value, name):
@@ -57,15 +86,19 @@ def vec3(value, name, dtype=np.float64):
 def scalar(value, name, low=None, low_open=False, high=None):
     """A finite real number within optional bounds, as a Python float."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name}: must be a real number, got {type(value).__name__}")
+        raise TypeError(f"{name}: must be a real number, got {show(value)}")
     v = float(value)
     if not np.isfinite(v):
         raise ValueError(f"{name}: must be finite, got {value!r}")
-    if low is not None and (v <= low if low_open else v < low):
-        rel = ">" if low_open else ">="
-        raise ValueError(f"{name}: must be {rel} {low}, got {value!r}")
-    if high is not None and v > high:
-        raise ValueError(f"{name}: must be <= {high}, got {value!r}")
+    below = low is not None and (v <= low if low_open else v < low)
+    if below or (high is not None and v > high):
+        if low is not None and high is not None:
+            want = f"in {'(' if low_open else '['}{low:g}, {high:g}]"
+        elif below:
+            want = f"{'>' if low_open else '>='} {low:g}"
+        else:
+            want = f"<= {high:g}"
+        raise ValueError(f"{name}: must be {want}, got {value!r}")
     return v
 
 
@@ -85,18 +118,18 @@ def per_item(value, name, count, dtype, low=None, low_open=False):
         if np.any(bad):
             rel = ">" if low_open else ">="
             i = int(np.argmax(bad))
-            raise ValueError(f"{name}: must be {rel} {low}; item {i} is {out[i]!r}")
+            raise ValueError(f"{name}: must be {rel} {low:g}; item {i} is {out[i]!r}")
     return out
 
 
 def count(value, name, low=0):
     """A Python int >= ``low`` (bools and floats rejected)."""
     if isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name}: must be an integer, got bool")
+        raise TypeError(f"{name}: must be an integer, got {show(value)}")
     try:
         v = operator.index(value)
     except TypeError:
-        raise TypeError(f"{name}: must be an integer, got {type(value).__name__}") from None
+        raise TypeError(f"{name}: must be an integer, got {show(value)}") from None
     if v < low:
         raise ValueError(f"{name}: must be >= {low}, got {v}")
     return v
@@ -154,3 +187,82 @@ def masses(value, name, count, dtype):
         raise ValueError(f"{name}: 1/mass must be finite in {dtype.name}; item {i} is "
                          f"{m[i]!r}, too small; use a larger mass or float64")
     return m, inv
+
+
+# -- plain values (scene files, options) ---------------------------------------
+def text(value, name):
+    """A string."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: must be a string, got {show(value)}")
+    return value
+
+
+def flag(value, name):
+    """A bool (``true`` or ``false`` in a file)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: must be true or false, got {show(value)}")
+    return bool(value)
+
+
+def choice(value, name, options):
+    """One of the strings ``options``; a near miss is suggested."""
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"{name}: must be one of {', '.join(map(repr, options))}, got "
+                         f"{show(value)}{near(value, options)}")
+    return value
+
+
+def sequence(value, name, item, length=None, what="numbers"):
+    """A list (or tuple) whose items each pass ``item(x, name)``; a list back.
+
+    An item's problem is reported as ``"<name>: item <i>: ..."``.
+    """
+    if not isinstance(value, (list, tuple)) or (length is not None and len(value) != length):
+        want = f"a list of {length} {what}" if length else f"a list of {what}"
+        raise TypeError(f"{name}: must be {want}, got {show(value)}")
+    return [item(x, f"{name}: item {i}") for i, x in enumerate(value)]
+
+
+def numbers3(value, name):
+    """A list of 3 finite real numbers (floats)."""
+    return sequence(value, name, scalar, 3)
+
+
+# -- rules of the physics objects (one place, whoever asks) -------------------------
+def direction(value, name, dtype=np.float64):
+    """A finite, non-zero 3-vector (a plane's normal, normalised by its user)."""
+    v = vec3(value, name, dtype)
+    if not np.any(v):
+        raise ValueError(f"{name}: must not be [0, 0, 0] (a non-zero vector: it is "
+                         "normalised)")
+    return v
+
+
+def box_bounds(low, high, name="high"):
+    """The corners of a box [m]: finite 3-vectors with ``high >= low`` and
+    ``high - low`` finite in float64; returns the float64 pair.  ``name`` is
+    the field a problem is reported under (``high``)."""
+    lo, hi = vec3(low, "low"), vec3(high, "high")
+    got = f"got low = {short(lo.tolist())}, high = {short(hi.tolist())}"
+    if np.any(hi < lo):
+        raise ValueError(f"{name}: must be >= low in every component, {got}")
+    with np.errstate(over="ignore"):
+        if not np.all(np.isfinite(hi - lo)):
+            raise ValueError(f"{name}: high - low overflows float64, {got}; use a smaller box")
+    return lo, hi
+
+
+def pairs(value, name, n=None, numbering=""):
+    """Spring pairs: an (m, 2) int64 array of two different particles each,
+    below ``n`` when given (``numbering`` says how particles are numbered)."""
+    p = indices(value, name, n=np.iinfo(np.int64).max, shape_desc="(m, 2)", ndim=2, last=2)
+    same = p[:, 0] == p[:, 1]
+    beyond = p.max(axis=1) >= n if n is not None and p.size else np.zeros(len(p), bool)
+    if np.any(same | beyond):
+        i = int(np.argmax(same | beyond))
+        of = f" of the {n}" if n is not None else ""
+        valid = f" (valid: 0..{n - 1}{numbering})" if n else \
+            (" (there are no particles yet)" if n == 0 else "")
+        raise ValueError(f"{name}: pair {p[i].tolist()} is not two different "
+                         f"particles{of}{valid}, at item {i}")
+    return p

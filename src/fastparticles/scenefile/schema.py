@@ -1,0 +1,230 @@
+"""The scene file's schema: sections, blocks, keys, and the checks each key runs.
+
+Every value check is one of :mod:`fastparticles._checks` (the vocabulary the
+Scene API uses), called with the key path as the field name
+(``particles#2.count``), so a problem reads ``particles#2.count: must be >=
+0, got -1`` and the schema adds the fix: ``; e.g. count = 1000``.
+"""
+
+import os
+from dataclasses import dataclass, field
+
+from .. import _checks
+
+
+class SceneFileError(ValueError):
+    """A scene file is not valid.
+
+    ``problems`` holds one line per problem; ``str`` shows them all, each
+    prefixed with the file's name.
+    """
+
+    def __init__(self, path, problems):
+        self.path = str(path)
+        self.problems = list(problems)
+        super().__init__("\n".join(f"{self.path}: {p}" for p in self.problems))
+
+
+# -- value checks: check(value, key path) -> clean value, or TypeError/ValueError --
+def real(low=None, low_open=False, high=None):
+    """A finite number within bounds (a Python float)."""
+    return lambda v, name: _checks.scalar(v, name, low, low_open, high)
+
+
+def integer(low=0):
+    """An integer >= ``low`` (TOML has no other integers)."""
+    return lambda v, name: _checks.count(v, name, low)
+
+
+def integers(low, length, what):
+    return lambda v, name: _checks.sequence(v, name, integer(low), length, what)
+
+
+def _normal(v, name):
+    return _checks.direction(_checks.numbers3(v, name), name).tolist()
+
+
+def _pair_list(v, name):
+    pair = integers(0, 2, "particle numbers")
+    return _checks.sequence(v, name, pair, what="[a, b] pairs of particle numbers")
+
+
+_PIN_WORDS = ("none", "corners", "two_corners")
+
+
+def _pin(v, name):
+    if isinstance(v, str):
+        return _checks.choice(v, name, _PIN_WORDS)
+    if isinstance(v, list):
+        return _checks.sequence(v, name, integer(0),
+                                what="particle numbers (0-based, within the block)")
+    raise TypeError(f'{name}: must be "none", "corners", "two_corners" or a list of particle '
+                    f"numbers within the block, got {_checks.show(v)}")
+
+
+def _method(v, name):
+    from ..integrators import names  # the registry decides, not this file
+    return _checks.choice(v, name, names())
+
+
+def _dtype(v, name):
+    return _checks.choice(v, name, ("float64", "float32"))
+
+
+vec3 = _checks.numbers3
+text = _checks.text
+
+# -- the schema: key -> (check, default, example); REQUIRED has no default ---
+REQUIRED = object()
+
+SECTIONS = {
+    "scene": {
+        "dtype": (_dtype, "float64", '"float64"'),
+        "description": (text, "", '"what this scene shows"'),
+    },
+    "run": {
+        "method": (_method, "symplectic_euler", '"symplectic_euler"'),
+        "dt": (real(0.0, True), 1e-3, "1e-3"),
+        "t_end": (real(0.0), None, "2.0"),
+        "steps": (integer(0), None, "2000"),
+        "record_every": (integer(1), None, "10"),
+        "record_v": (_checks.flag, False, "true"),
+        "rtol": (real(0.0, True), None, "1e-6"),
+        "atol": (real(0.0, True), None, "1e-9"),
+    },
+    "gravity": {"g": (vec3, REQUIRED, "[0.0, 0.0, -9.81]")},
+    "drag": {"k": (real(0.0), REQUIRED, "0.1")},
+}
+
+#: Keys of every [[particles]] block; each kind adds its own (kinds.py).
+COMMON = {
+    "kind": (text, REQUIRED, '"box"'),
+    "mass": (real(0.0, True), 1.0, "1.0"),
+    "velocity": (vec3, [0.0, 0.0, 0.0], "[0.0, 0.0, -1.0]"),
+    "pin": (_pin, "none", "[0, 5]"),
+}
+
+BLOCKS = {
+    "springs": {
+        "pairs": (_pair_list, REQUIRED, "[[0, 1], [1, 2]]"),
+        "ks": (real(0.0), 500.0, "500.0"),
+        "kd": (real(0.0), 0.5, "0.5"),
+        "rest": (real(0.0), None, "0.1"),
+    },
+    "planes": {
+        "point": (vec3, [0.0, 0.0, 0.0], "[0.0, 0.0, 0.0]"),
+        "normal": (_normal, REQUIRED, "[0.0, 0.0, 1.0]"),
+        "restitution": (real(0.0, high=1.0), 0.5, "0.5"),
+        "friction": (real(0.0), 0.0, "0.2"),
+    },
+}
+TOP = [*SECTIONS, "particles", *BLOCKS]
+
+
+def check_table(table, schema, where, problems):
+    """The checked values of ``table`` (defaults filled in); a key whose value
+    failed its check is absent (its problem is in ``problems``)."""
+    out = {}
+    for key in table:
+        if key not in schema:
+            problems.append(f"{where}{key}: unknown key{_checks.near(key, schema)}; "
+                            f"valid keys here: {', '.join(schema)}")
+    for key, (check, default, example) in schema.items():
+        if key not in table:
+            if default is REQUIRED:
+                problems.append(f"{where}{key}: missing; add e.g. {key} = {example}")
+            else:
+                out[key] = default
+            continue
+        try:
+            out[key] = check(table[key], f"{where}{key}")
+        except (TypeError, ValueError) as e:
+            problems.append(f"{e}; e.g. {key} = {example}")
+    return out
+
+
+def defaults(section):
+    return {k: d for k, (_, d, _) in SECTIONS[section].items()}
+
+
+# -- [run] --------------------------------------------------------------------------
+#: Most steps a run may take: beyond 2**53 the step count k and the time
+#: k * dt are no longer exact in float64.
+MAX_STEPS = 2 ** 53
+
+
+def _too_many_steps(steps):
+    return (f"t_end / dt = {steps:.3g} steps, more than {MAX_STEPS} (2**53); "
+            "use a larger dt or a smaller t_end")
+
+
+@dataclass
+class RunSettings:
+    """How to run a scene: [run] of the file, after command-line overrides."""
+
+    method: str = "symplectic_euler"
+    dt: float = 1e-3
+    t_end: float = None
+    steps: int = None
+    record_every: int = None
+    record_v: bool = False
+    rtol: float = None
+    atol: float = None
+
+    def n_steps(self):
+        """Fixed steps of ``dt`` from t = 0: ``steps``, or ``round(t_end / dt)``.
+
+        Raises ``ValueError`` when ``steps`` or ``t_end / dt`` is more than
+        :data:`MAX_STEPS` (or not finite), instead of an ``OverflowError``.
+        """
+        if self.steps is not None:
+            if self.steps > MAX_STEPS:
+                raise ValueError(f"steps: {self.steps} is more than {MAX_STEPS} (2**53); "
+                                 "use fewer steps")
+            return self.steps
+        steps = (1.0 if self.t_end is None else self.t_end) / self.dt
+        if not steps <= MAX_STEPS:
+            raise ValueError(_too_many_steps(steps))
+        return int(round(steps))
+
+    def every(self):
+        """Steps between recorded frames (default: about 100 frames)."""
+        return self.record_every or max(1, round(self.n_steps() / 100))
+
+
+def run_settings(doc, checked, problems):
+    """The [run] table as :class:`RunSettings`; t_end/steps problems reported."""
+    run = RunSettings(**checked)
+    raw = doc.get("run")
+    if isinstance(raw, dict) and "t_end" in raw and "steps" in raw:
+        problems.append("run.steps: give either t_end or steps, not both; delete one")
+    else:
+        try:
+            run.n_steps()
+        except ValueError as e:
+            problems.append(f"run.{e}" if run.steps is not None else f"run.t_end: {e}")
+    return run
+
+
+@dataclass
+class SceneSpec:
+    """A checked scene file: plain values, defaults filled in.
+
+    Each particle block also has ``size`` and ``first`` (its particle count
+    and the number of its first particle); a ``kind = "file"`` block has
+    ``arrays``, the float64 ``x`` (n, 3), ``v`` (n, 3) or None and ``mass``
+    (n,) or None read from its file (their values are checked when built).
+    """
+
+    path: str
+    scene: dict
+    run: RunSettings
+    gravity: dict = None
+    drag: dict = None
+    particles: list = field(default_factory=list)
+    springs: list = field(default_factory=list)
+    planes: list = field(default_factory=list)
+
+    @property
+    def stem(self):
+        return os.path.splitext(os.path.basename(self.path))[0]
