@@ -229,7 +229,7 @@ def test_every_registered_method_is_accepted_and_others_are_not():
 @pytest.mark.parametrize("text, expect", [
     ('[scene]\ndtyp = "float32"\n', r"scene\.dtyp: unknown key \(did you mean 'dtype'\?\)"),
     ('[gravty]\ng = [0, 0, -1]\n', r"gravty: unknown section \(did you mean 'gravity'\?\)"),
-    ('[run]\ndt = "fast"\n', r"run\.dt: must be a number, got 'fast'; e\.g\. dt = 1e-3"),
+    ('[run]\ndt = "fast"\n', r"run\.dt: must be a real number, got 'fast'; e\.g\. dt = 1e-3"),
     ('[run]\ndt = 0\n', r"run\.dt: must be > 0, got 0"),
     ('[run]\nsteps = 2.5\n', r"run\.steps: must be an integer"),
     ('[run]\nsteps = true\n', r"run\.steps: must be an integer, got bool"),
@@ -256,7 +256,7 @@ def test_every_registered_method_is_accepted_and_others_are_not():
      '[[springs]]\npairs = [[0, 2]]\n', r"springs#1\.pairs: pair \[0, 2\] is not two different"),
     ('[[springs]]\npairs = [[0, -1]]\n', r"springs#1\.pairs: .*item 1: must be >= 0"),
     ('[[planes]]\nnormal = [0, 0, 0]\n', r"planes#1\.normal: must not be \[0, 0, 0\]"),
-    ('[[planes]]\nnormal = [0, 0, 1]\nrestitution = 1.5\n', r"planes#1\.restitution: must be in"),
+    ('[[planes]]\nnormal = [0, 0, 1]\nrestitution = 1.5\n', r"planes#1\.restitution: must be in \[0, 1\], got 1\.5"),
     ('[[planes]]\nnormal = [0, 0, 1]\nfriction = -1\n', r"planes#1\.friction: must be >= 0"),
     ('[[planes]]\npoint = [0, 0, 0]\n', r"planes#1\.normal: missing"),
     ("[run\n", r"not valid TOML: .*line 1"),

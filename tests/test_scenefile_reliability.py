@@ -24,15 +24,16 @@ def write(tmp_path, text, name="s.toml"):
 
 
 def refused(path, key):
-    """load and check both refuse ``path`` naming ``key``; returns the message."""
+    """check refuses ``path`` naming ``key``, and so does load, or else the
+    build of what it returned, with the same message; returns the message."""
     with pytest.raises(SceneFileError) as info:
-        scenefile.load(path)
+        scenefile.check(path)
     msg = str(info.value)
     assert isinstance(info.value, ValueError)
     assert all(line.startswith(f"{path}: ") for line in msg.splitlines()), msg
     assert key in msg, msg
     with pytest.raises(SceneFileError) as again:
-        scenefile.check(path)
+        scenefile.build(scenefile.load(path))
     assert str(again.value) == msg
     return msg
 
@@ -229,7 +230,7 @@ def test_huge_referenced_file_is_refused_from_its_header(tmp_path, monkeypatch):
     def never(*args):
         raise AssertionError("the data was read before the size was checked")
 
-    monkeypatch.setattr(scenefile._Arrays, "read", never)
+    monkeypatch.setattr(scenefile.files.Arrays, "read", never)
     assert "2000 particles" in refused(path, "particles#1.path")
 
 
@@ -295,16 +296,17 @@ def test_validate_refuses_what_run_refuses(tmp_path, capsys, text, key):
 
 
 @pytest.mark.parametrize("text, key", RUN_REFUSES)
-def test_build_itself_names_the_block_when_a_check_is_skipped(tmp_path, monkeypatch, text, key):
-    # Defence in depth: were the checks in load to miss one, build still turns
-    # the Scene API's ValueError into a SceneFileError naming the block.
-    for name in ("_check_positions", "_check_velocity", "_check_mass", "_check_params"):
-        monkeypatch.setattr(scenefile, name, lambda *a: None)
-    spec = scenefile.load(write(tmp_path, text))
+def test_the_scene_api_decides_and_build_names_the_key(tmp_path, text, key):
+    # The dtype checks are the Scene API's own (not written again for files):
+    # what load passes, build refuses, naming the key that set the value.
+    try:
+        spec = scenefile.load(write(tmp_path, text))
+    except SceneFileError as e:  # refused before building (float64 overflow of high - low)
+        assert key in str(e) and "cannot build" not in str(e)
+        return
     with pytest.raises(SceneFileError) as info:
         scenefile.build(spec)
-    block = re.match(r"(\w+(#\d+)?)", key).group(1)
-    assert f": {block}: cannot build" in str(info.value), str(info.value)
+    assert f": {key}: cannot build: " in str(info.value), str(info.value)
 
 
 def test_values_just_inside_float32_build(tmp_path):
@@ -353,12 +355,12 @@ BASES = {
     "scene": "[scene]\n",
 }
 KEYS = [(base, key) for base, keys in {
-    "box": scenefile._COMMON.keys() | scenefile._KINDS["box"].keys(),
-    "grid": scenefile._COMMON.keys() | scenefile._KINDS["grid"].keys(),
-    "cloth": scenefile._COMMON.keys() | scenefile._KINDS["cloth"].keys(),
-    "file": scenefile._COMMON.keys() | scenefile._KINDS["file"].keys(),
-    "springs": scenefile._BLOCKS["springs"].keys(), "planes": scenefile._BLOCKS["planes"].keys(),
-    "run": scenefile._SECTIONS["run"].keys(), "gravity": ["g"], "drag": ["k"],
+    "box": scenefile.COMMON.keys() | scenefile.KINDS["box"].schema.keys(),
+    "grid": scenefile.COMMON.keys() | scenefile.KINDS["grid"].schema.keys(),
+    "cloth": scenefile.COMMON.keys() | scenefile.KINDS["cloth"].schema.keys(),
+    "file": scenefile.COMMON.keys() | scenefile.KINDS["file"].schema.keys(),
+    "springs": scenefile.BLOCKS["springs"].keys(), "planes": scenefile.BLOCKS["planes"].keys(),
+    "run": scenefile.SECTIONS["run"].keys(), "gravity": ["g"], "drag": ["k"],
     "scene": ["dtype"],
 }.items() for key in sorted(keys)]
 

@@ -79,7 +79,7 @@ CASES = [
     ("gravity-shape", lambda s: s.add(fp.Gravity((0, -9.8))), ValueError, ["Gravity.g", "(3,)"]),
     ("gravity-nan", lambda s: s.add(fp.Gravity((0, 0, nan))), ValueError, ["Gravity.g", "finite"]),
     ("plane-zero-normal", lambda s: s.add(fp.Plane(normal=(0, 0, 0))), ValueError, ["Plane.normal", "non-zero"]),
-    ("plane-restitution-high", lambda s: s.add(fp.Plane(restitution=1.5)), ValueError, ["Plane.restitution", "<= 1"]),
+    ("plane-restitution-high", lambda s: s.add(fp.Plane(restitution=1.5)), ValueError, ["Plane.restitution", "in [0, 1]"]),
     ("plane-restitution-low", lambda s: s.add(fp.Plane(restitution=-0.1)), ValueError, ["Plane.restitution", ">= 0"]),
     ("plane-friction", lambda s: s.add(fp.Plane(friction=-0.5)), ValueError, ["Plane.friction", ">= 0"]),
     ("plane-point", lambda s: s.add(fp.Plane(point=(0, nan, 0))), ValueError, ["Plane.point", "finite"]),

@@ -260,7 +260,7 @@ def pairs(value, name, n=None, numbering=""):
     beyond = p.max(axis=1) >= n if n is not None and p.size else np.zeros(len(p), bool)
     if np.any(same | beyond):
         i = int(np.argmax(same | beyond))
-        of = f" of the {n}" if n is not None else ""
+        of = f" of the scene's {n}" if n is not None else ""
         valid = f" (valid: 0..{n - 1}{numbering})" if n else \
             (" (there are no particles yet)" if n == 0 else "")
         raise ValueError(f"{name}: pair {p[i].tolist()} is not two different "

@@ -13,14 +13,7 @@ def box(count, low, high, seed=0):
     Returns an array of shape (count, 3).
     """
     count = _checks.count(count, "count")
-    lo = _checks.vec3(low, "low")
-    hi = _checks.vec3(high, "high")
-    if np.any(hi < lo):
-        raise ValueError(f"high: must be >= low in every component, got low={lo}, high={hi}")
-    with np.errstate(over="ignore"):
-        if not np.all(np.isfinite(hi - lo)):
-            raise ValueError(f"high: high - low overflows float64, got low={lo}, high={hi}; "
-                             "use a smaller box")
+    lo, hi = _checks.box_bounds(low, high)
     rng = np.random.default_rng(_checks.count(seed, "seed"))
     return lo + (hi - lo) * rng.random((count, 3))
 
