@@ -119,7 +119,7 @@ def test_fields_handed_back(how, tmp_path):
     given = {"index": {1: gust, 0: lull}, "name": {ref[gust]: gust, ref[lull]: lull},
              "list": [gust, lull]}[how]
     b = fp.Scene.load(path, fields=given)
-    assert [f.fn for f in b._model.fields] == [lull, gust]
+    assert [f.fn for f in b.forces if isinstance(f, fp.ForceField)] == [lull, gust]
     a.step(2e-3, n=4, method="rk4")
     b.step(2e-3, n=4, method="rk4")
     assert a.x.tobytes() == b.x.tobytes() and a.v.tobytes() == b.v.tobytes()
@@ -129,7 +129,8 @@ def test_a_single_function_can_be_handed_back(tmp_path):
     a = base_scene()
     a.add(fp.ForceField(gust))
     path = a.save(tmp_path / "f.npz")
-    assert fp.Scene.load(path, fields=gust)._model.fields[0].fn is gust
+    fields = [f for f in fp.Scene.load(path, fields=gust).forces if isinstance(f, fp.ForceField)]
+    assert fields[0].fn is gust
     with pytest.raises(ValueError) as e:
         fp.Scene.load(path, fields=[lull])  # an allow-list without gust
     assert_names(e, path, "fields")

@@ -31,26 +31,33 @@ class UsageError(Exception):
     """Bad command-line input: printed, exit status 2."""
 
 
-# -- option types ------------------------------------------------------------
+# -- option types: argparse adapters over the checks of the API and scene files --
+def _checked(check, value, **bounds):
+    from . import _checks
+
+    try:
+        return getattr(_checks, check)(value, "value", **bounds)
+    except (TypeError, ValueError) as e:
+        raise argparse.ArgumentTypeError(str(e).partition(": ")[2]) from None
+
+
 def _positive_float(text):
+    """A finite number > 0, as ``_checks.scalar`` checks it."""
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
+    return _checked("scalar", v, low=0.0, low_open=True)
 
 
 def _count(low):
+    """An integer >= ``low``, as ``_checks.count`` checks it."""
     def parse(text):
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
-        return v
+        return _checked("count", v, low=low)
     return parse
 
 

@@ -8,7 +8,6 @@ the settings, never on whether a progress bar is shown.
 """
 
 import dataclasses
-import inspect
 import math
 import re
 import sys
@@ -101,26 +100,13 @@ def progress_bar(total, show, desc="run"):
     return tqdm.tqdm(total=total, desc=desc, unit="step", file=sys.stderr, dynamic_ncols=True)
 
 
-def _tolerances(settings):
-    tol = {k: getattr(settings, k) for k in ("rtol", "atol") if getattr(settings, k) is not None}
-    if tol:
-        from .scene import Scene
-        params = inspect.signature(Scene.run).parameters
-        missing = [k for k in tol if k not in params and not any(
-            p.kind is p.VAR_KEYWORD for p in params.values())]
-        if missing:
-            raise RunFailed(f"run.{missing[0]}: this version's Scene.run takes no {missing[0]} "
-                            "(no adaptive method is installed); remove it")
-    return tol
-
-
 def execute(scene, settings, writer=None, progress=False, desc="run"):
     """Run ``scene`` as ``settings`` say, writing frames to ``writer``.
 
     Returns a :class:`Report`; raises :class:`RunFailed` when the state
     blows up (the writer, used as a context manager, then discards its file).
     """
-    tol = _tolerances(settings)
+    tol = {k: getattr(settings, k) for k in ("rtol", "atol") if getattr(settings, k) is not None}
     steps, every, dt = settings.n_steps(), settings.every(), settings.dt
     t0, n = scene.t, scene.n
     e0 = tuple(scene.energy())
@@ -200,12 +186,7 @@ def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides)
     if out is not None:
         fmt = outputs.format_for(out, fmt)
         outputs.check_target(out, fmt, force)  # before building: the writer checks again
-    try:
-        scene, springs = scenefile.build(spec)
-    except scenefile.SceneFileError:
-        raise  # already names the file and the block
-    except (ValueError, TypeError) as e:
-        raise scenefile.SceneFileError(path, [f"cannot build the scene: {e}"]) from None
+    scene, springs = scenefile.build(spec)  # a SceneFileError names the file and the key
     if out is None:
         try:
             return spec, settings, execute(scene, settings, None, progress, spec.stem)
