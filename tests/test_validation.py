@@ -80,7 +80,7 @@ CASES = [
     ("gravity-nan", lambda s: s.add(fp.Gravity((0, 0, nan))), ValueError, ["Gravity.g", "finite"]),
     ("plane-zero-normal", lambda s: s.add(fp.Plane(normal=(0, 0, 0))), ValueError, ["Plane.normal", "non-zero"]),
     ("plane-restitution-high", lambda s: s.add(fp.Plane(restitution=1.5)), ValueError, ["Plane.restitution", "in [0, 1]"]),
-    ("plane-restitution-low", lambda s: s.add(fp.Plane(restitution=-0.1)), ValueError, ["Plane.restitution", ">= 0"]),
+    ("plane-restitution-low", lambda s: s.add(fp.Plane(restitution=-0.1)), ValueError, ["Plane.restitution", "in [0, 1]"]),
     ("plane-friction", lambda s: s.add(fp.Plane(friction=-0.5)), ValueError, ["Plane.friction", ">= 0"]),
     ("plane-point", lambda s: s.add(fp.Plane(point=(0, nan, 0))), ValueError, ["Plane.point", "finite"]),
     ("field-not-jitted", lambda s: s.add(fp.ForceField(not_jitted)), TypeError, ["ForceField.fn", "njit"]),
