@@ -261,7 +261,6 @@ def _info(args):
     import numpy
 
     from . import __version__
-    from ._jit import PARALLEL_MIN
     from .threads import thread_info
 
     print(f"fastparticles {__version__}")
@@ -274,8 +273,11 @@ def _info(args):
             extras.append(f"{dist} (not installed)")
     print("optional " + ", ".join(extras))
     th = thread_info()
+    parallel_min = th.get("parallel_min")
+    if parallel_min is None:  # until thread_info reports it (threads.py is not the CLI's)
+        from ._jit import PARALLEL_MIN as parallel_min
     print(f"threads {th['threads']} of {th['cores']} cores (serial kernels below "
-          f"{PARALLEL_MIN} particles, or each kernel's own measured size; change with "
+          f"{parallel_min} particles, or each kernel's own measured size; change with "
           "FASTPARTICLES_THREADS, NUMBA_NUM_THREADS or fastparticles.set_threads)")
     print(f"threading layer {th['layer']} (requested: {th['layer_requested']}; change with "
           "NUMBA_THREADING_LAYER=omp|workqueue|tbb)")

@@ -31,7 +31,7 @@ import numpy as np
 from . import builders
 from .forces import Drag, Gravity, Springs
 from .integrators import names as method_names
-from .scene import Scene
+from .scene import Scene, model_of
 
 __all__ = ["run_work_precision", "PROBLEMS"]
 
@@ -165,14 +165,9 @@ def _sparsity(scene):
     from scipy import sparse
 
     n = scene.n
-    plan = scene.plan("rk4")
-    if plan.springs is not None:
-        s = plan.springs
-        a, b = s.a, s.b
-        pairs = np.concatenate([np.stack([a, b], 1), np.stack([b, a], 1),
-                                np.stack([np.arange(n)] * 2, 1)])
-    else:
-        pairs = np.stack([np.arange(n)] * 2, 1)
+    ab = [p for p, *_ in model_of(scene).springs]  # each set's (M, 2) pairs
+    ab = np.concatenate(ab) if ab else np.zeros((0, 2), np.int64)
+    pairs = np.concatenate([ab, ab[:, ::-1], np.stack([np.arange(n)] * 2, 1)])
     rows, cols = [], []
     idx = np.arange(n)
     for d in range(3):  # dx_d,i / dv_d,i

@@ -31,9 +31,10 @@ import tomllib
 
 import numpy as np
 
-from . import files, kinds
+from . import files  # noqa: F401 - scenefile.files: the referenced-file reader
 from .build import build
 from .kinds import KINDS, block_size, particle_block
+# The schema tables are re-exported for tests that walk every key.
 from .schema import (BLOCKS, COMMON, MAX_STEPS, SECTIONS, TOP, RunSettings, SceneFileError,
                      SceneSpec, check_table, defaults, run_settings)
 from .sizes import FALLBACK_MEMORY, memory_limit, memory_needed, size_text
