@@ -173,3 +173,67 @@ def test_good_inputs_accepted():
     s.pin(np.array([0], np.int32))
     s.step(np.float32(1e-3), n=np.int64(3))
     assert s.x.dtype == np.float32
+
+
+# -- one vocabulary: the API, scene files and the command line say the same rule --------
+def _rule(exc):
+    """A message without its field name: the rule and the value."""
+    return str(exc).split(": ", 1)[1]
+
+
+@pytest.mark.parametrize("api, key, toml", [
+    (lambda: fp.Plane(restitution=1.5), "planes#1.restitution",
+     "[[planes]]\nnormal = [0, 0, 1]\nrestitution = 1.5\n"),
+    (lambda: fp.Plane(friction=-0.25), "planes#1.friction",
+     "[[planes]]\nnormal = [0, 0, 1]\nfriction = -0.25\n"),
+    (lambda: fp.Drag(k=-2), "drag.k", "[drag]\nk = -2\n"),
+    (lambda: fp.Drag(k="strong"), "drag.k", '[drag]\nk = "strong"\n'),
+])
+def test_scene_files_and_the_api_state_a_rule_alike(api, key, toml):
+    from fastparticles import scenefile
+
+    with pytest.raises((TypeError, ValueError)) as from_api:
+        api()
+    with pytest.raises(scenefile.SceneFileError) as from_file:
+        scenefile.loads(toml, "s.toml")
+    line = str(from_file.value)
+    assert line.startswith(f"s.toml: {key}: {_rule(from_api.value)}; e.g. "), line
+
+
+def test_the_physics_rules_are_checked_once_for_everyone():
+    from fastparticles import _checks
+
+    with pytest.raises(ValueError, match=r"^n: must not be \[0, 0, 0\]"):
+        _checks.direction([0.0, 0.0, 0.0], "n")
+    np.testing.assert_array_equal(_checks.direction([0, 0, 3], "n"), [0.0, 0.0, 3.0])
+    with pytest.raises(ValueError, match=r"^up: must be >= low in every component"):
+        _checks.box_bounds([0, 0, 0], [1, -1, 1], "up")
+    with pytest.raises(ValueError, match=r"high - low overflows float64"):
+        _checks.box_bounds([-1e308, 0, 0], [1e308, 1, 1])
+    with pytest.raises(ValueError, match=r"^p: pair \[2, 2\] is not two different particles, "
+                                         r"at item 1"):
+        _checks.pairs([[0, 1], [2, 2]], "p")
+    with pytest.raises(ValueError, match=r"pair \[1, 3\] .* of the scene's 3 \(valid: 0\.\.2\)"):
+        _checks.pairs([[0, 1], [1, 3]], "p", n=3)
+    assert _checks.pairs([[4, 1]], "p", n=5).tolist() == [[4, 1]]
+    with pytest.raises(TypeError, match=r"^s: item 1: must be a real number, got 'a'"):
+        _checks.sequence([1, "a"], "s", _checks.scalar)
+    with pytest.raises(ValueError, match=r"did you mean 'verlet'"):
+        _checks.choice("verlt", "m", ("euler", "verlet"))
+    with pytest.raises(ValueError, match=r"^r: must be in \(0, 1\], got 0$"):
+        _checks.scalar(0, "r", low=0.0, low_open=True, high=1.0)
+
+
+@pytest.mark.parametrize("argv, rule", [
+    (["--dt", "0"], "must be > 0, got 0.0"),
+    (["--t-end", "inf"], "must be finite, got inf"),
+    (["--steps", "-3"], "must be >= 0, got -3"),
+    (["--record-every", "0"], "must be >= 1, got 0"),
+])
+def test_command_line_options_use_the_same_checks(capsys, argv, rule):
+    from fastparticles import cli
+
+    with pytest.raises(SystemExit) as info:
+        cli.main(["run", *argv])
+    assert info.value.code == 2
+    assert f"argument {argv[0]}: {rule}" in capsys.readouterr().err
