@@ -259,6 +259,7 @@ def test_every_registered_method_is_accepted_and_others_are_not():
     ('[[planes]]\nnormal = [0, 0, 1]\nrestitution = 1.5\n', r"planes#1\.restitution: must be in \[0, 1\], got 1\.5"),
     ('[[planes]]\nnormal = [0, 0, 1]\nfriction = -1\n', r"planes#1\.friction: must be >= 0"),
     ('[[planes]]\npoint = [0, 0, 0]\n', r"planes#1\.normal: missing"),
+    ('[run]\nrtol = 2\n', r"run\.rtol: must be in \(0, 1\], got 2; e\.g\. rtol = 1e-6"),
     ("[run\n", r"not valid TOML: .*line 1"),
 ])
 def test_bad_files_name_the_key_and_the_fix(text, expect):
@@ -284,3 +285,11 @@ def test_float32_scene():
     scene, _ = build(loads('[scene]\ndtype = "float32"\n[[particles]]\nkind = "grid"\n'
                            'shape = [2, 2, 2]\nspacing = 0.1\n'))
     assert scene.dtype == np.float32 and scene.x.dtype == np.float32
+
+
+def test_run_tolerances_take_the_bounds_scene_run_takes():
+    # rtol = 2 used to pass validate and fail the run; atol = 0 the other way round.
+    assert loads('[run]\nmethod = "rk45"\natol = 0\nrtol = 1\n').run.atol == 0.0
+    with pytest.raises(ValueError, match="rtol"):
+        fp.Scene().run(0.1, method="rk45", rtol=2.0)
+    fp.Scene().run(0.1, method="rk45", rtol=1.0, atol=0.0)

@@ -89,8 +89,9 @@ SECTIONS = {
         "steps": (integer(0), None, "2000"),
         "record_every": (integer(1), None, "10"),
         "record_v": (_checks.flag, False, "true"),
-        "rtol": (real(0.0, True), None, "1e-6"),
-        "atol": (real(0.0, True), None, "1e-9"),
+        # The bounds Scene.run puts on them (rtol in (0, 1], atol >= 0).
+        "rtol": (real(0.0, True, 1.0), None, "1e-6"),
+        "atol": (real(0.0), None, "1e-9"),
     },
     "gravity": {"g": (vec3, REQUIRED, "[0.0, 0.0, -9.81]")},
     "drag": {"k": (real(0.0), REQUIRED, "0.1")},
