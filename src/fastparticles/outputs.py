@@ -25,8 +25,21 @@ partial of a run in progress can be read, up to its last record, with
 ``h5py.File(writer.tmp, "r", swmr=True)``.
 
 Every output holds ``t`` (K,) [s] and ``x`` (K, N, 3) [m], ``v`` (K, N, 3)
-[m/s] when asked for, ``springs`` (M, 2) (particle pairs, for pictures) and
-``meta`` (a JSON text: scene file, method, dt, steps).
+[m/s] when asked for, ``energy`` (K, 3) [J] (kinetic, potential, total) when
+asked for, ``springs`` (M, 2) (particle pairs, for pictures) and ``meta`` (a
+JSON text: scene file, method, dt, steps).
+
+A VTK output follows ParaView's convention for a time series: ``--out
+run.pvd`` writes the index file ``run.pvd`` and, beside it, the folder
+``run/`` of frames ``run_00000.vtu``, ... (referenced from the index by the
+relative path ``run/run_00000.vtu``) plus ``meta.json``.  Both are the
+output: refused, replaced (with ``force``) and published together, the
+frames folder first and the index last, so an index under the final name
+always has its frames.  Each frame has the point data ``id`` (int64),
+``mass`` [kg] and ``radius`` [m] when given, and ``velocity`` [m/s] when
+recorded.  The index gives each time with 15 significant digits (``0.12``,
+not ``0.12000000000000001``); ``meta.json`` keeps the exact float64 times
+(``frame_times``) and energies (``frame_energy``), which :func:`load` uses.
 """
 
 import errno
@@ -47,11 +60,13 @@ except ImportError:  # not on POSIX: no lock, the other promises hold
     fcntl = None
 
 __all__ = ["FORMATS", "MissingExtra", "OutputError", "OutputRefused", "Result", "format_for",
-           "output_path", "check_target", "lock", "open_writer", "remove_abandoned", "load"]
+           "output_path", "frames_dir", "check_target", "lock", "open_writer", "remove_abandoned",
+           "load"]
 
-#: Format name -> file name suffix of its output (``vtk`` is a directory).
-FORMATS = {"npz": ".npz", "hdf5": ".h5", "vtk": ".vtk"}
-_BY_SUFFIX = {".npz": "npz", ".h5": "hdf5", ".hdf5": "hdf5", ".vtk": "vtk"}
+#: Format name -> file name suffix of its output (``vtk``: the ``.pvd`` index,
+#: with a folder of frames beside it).
+FORMATS = {"npz": ".npz", "hdf5": ".h5", "vtk": ".pvd"}
+_BY_SUFFIX = {".npz": "npz", ".h5": "hdf5", ".hdf5": "hdf5", ".pvd": "vtk"}
 _EXTRA = {"hdf5": ("h5py", "hdf5"), "vtk": ("meshio", "vtk")}
 
 
@@ -80,15 +95,30 @@ def need(module, extra, what):
 
 def format_for(path, fmt=None):
     """The format for an output ``path``: ``fmt`` if given, else from its suffix."""
+    suffix = os.path.splitext(str(path))[1].lower()
     if fmt is not None:
         if fmt not in FORMATS:
             raise ValueError(f"format: must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        if fmt == "vtk" and suffix != ".pvd":
+            raise ValueError(_pvd_hint(path))
         return fmt
-    suffix = os.path.splitext(str(path))[1].lower()
+    if suffix == ".vtk":
+        raise ValueError(_pvd_hint(path))
     if suffix not in _BY_SUFFIX:
         raise ValueError(f"--out {path}: cannot tell the format from the suffix {suffix!r}; "
                          f"end the name with {', '.join(_BY_SUFFIX)} or pass --format")
     return _BY_SUFFIX[suffix]
+
+
+def _pvd_hint(path):
+    stem = os.path.splitext(str(path))[0]
+    return (f"--out {path}: a VTK output is a ParaView collection: name its index "
+            f"{stem}.pvd (the frames go to the folder {stem}{os.sep} beside it)")
+
+
+def frames_dir(path):
+    """The folder of frames of the VTK output ``path`` (``run.pvd`` -> ``run``)."""
+    return os.path.splitext(str(path))[0]
 
 
 def output_path(directory, stem, fmt):
@@ -108,15 +138,16 @@ def _why(e):
 
 
 def _vtk_names(stem):
-    """What a vtk output directory holds: frames, the .pvd index, meta.json."""
+    """What a vtk frames folder (or a vtk writer's partial) holds: frames, the
+    .pvd index, meta.json."""
     frame = re.compile(re.escape(stem) + r"_\d{5,}\.vtu\Z")
     return lambda name: bool(frame.match(name)) or name in (stem + ".pvd", "meta.json")
 
 
-def _foreign_files(path):
-    """Entries of the directory ``path`` that a vtk writer of ``path`` would not
+def _foreign_files(path, stem):
+    """Entries of the directory ``path`` that a vtk writer of ``stem`` would not
     write (empty when it looks like our output, or is empty)."""
-    ours = _vtk_names(os.path.splitext(os.path.basename(path))[0])
+    ours = _vtk_names(stem)
     return sorted(n for n in os.listdir(path)
                   if not ours(n) or not os.path.isfile(os.path.join(path, n))
                   or os.path.islink(os.path.join(path, n)))
@@ -128,32 +159,48 @@ def check_target(path, fmt, force=False):
     Raises :class:`OutputRefused` when the directory of ``path`` is missing or
     not a directory, when ``path`` exists (unless ``force``), and, even with
     ``force``, when ``path`` is not something a ``fmt`` writer writes: a
-    directory where a file goes, or a directory holding other files than a
-    vtk output's.
+    directory where a file goes, or a frames folder holding other files than
+    a vtk output's.  A vtk output is two paths, ``path`` (the ``.pvd`` index)
+    and its frames folder (:func:`frames_dir`): both are checked.
     """
     path = str(path)
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
         what = "is not a directory" if os.path.lexists(parent) else "does not exist"
         raise OutputRefused(f"--out {path}: the directory {parent} {what}; create it first")
+    if fmt == "vtk":
+        _check_vtk_target(path, force)
+        return
     if not os.path.lexists(path):
         return
-    if fmt == "vtk":
-        if os.path.islink(path) or not os.path.isdir(path):
-            raise OutputRefused(f"--out {path}: exists and is not a vtk output directory; "
-                                "remove it yourself or choose another --out")
-        foreign = _foreign_files(path)
-        if foreign:
-            raise OutputRefused(f"--out {path}: the directory holds files that fastparticles "
-                                f"did not write ({', '.join(foreign[:3])}"
-                                f"{', ...' if len(foreign) > 3 else ''}); it is not replaced, "
-                                "even with --force: choose another --out")
-    elif os.path.isdir(path):
+    if os.path.isdir(path):
         raise OutputRefused(f"--out {path}: is a directory; --out names the {fmt} file to "
                             f"write, e.g. {os.path.join(path, 'run' + FORMATS[fmt])}")
     if not force:
         raise OutputRefused(f"--out {path}: exists; pass --force to replace it, or choose "
                             "another --out")
+
+
+def _check_vtk_target(path, force):
+    frames = frames_dir(path)
+    if os.path.isdir(path):
+        raise OutputRefused(f"--out {path}: is a directory; --out names the .pvd index to "
+                            f"write, e.g. {os.path.join(path, 'run.pvd')}")
+    existing = [p for p in (path, frames) if os.path.lexists(p)]
+    if frames in existing:
+        if os.path.islink(frames) or not os.path.isdir(frames):
+            raise OutputRefused(f"--out {path}: its frames folder {frames} exists and is not a "
+                                "directory; remove it yourself or choose another --out")
+        foreign = _foreign_files(frames, os.path.basename(frames))
+        if foreign:
+            raise OutputRefused(f"--out {path}: its frames folder {frames} holds files that "
+                                f"fastparticles did not write ({', '.join(foreign[:3])}"
+                                f"{', ...' if len(foreign) > 3 else ''}); it is not replaced, "
+                                "even with --force: choose another --out")
+    if existing and not force:
+        what = "" if existing[0] == path else f" (its frames folder {frames})"
+        raise OutputRefused(f"--out {path}: exists{what}; pass --force to replace it, or "
+                            "choose another --out")
 
 
 def remove_abandoned(path, pids):
@@ -267,9 +314,13 @@ class _Writer:
     #: The output is a directory (vtk) rather than a file.
     is_dir = False
 
-    def __init__(self, path, n, dtype, record_v, springs, meta, force=False):
+    def __init__(self, path, n, dtype, record_v, springs, meta, force=False,
+                 record_energy=False, mass=None, radius=None):
         self.path, self.force = str(path), force
         self.n, self.dtype, self.record_v = n, np.dtype(dtype), record_v
+        self.record_energy = record_energy
+        self.mass = None if mass is None else self._per_particle(mass, "mass")
+        self.radius = None if radius is None else self._per_particle(radius, "radius")
         self.springs = np.asarray(springs, np.int64).reshape(-1, 2)
         self.meta = json.dumps(meta or {})
         self.frames = 0
@@ -297,6 +348,13 @@ class _Writer:
             self.abort()
             raise
 
+    def _per_particle(self, value, name):
+        a = np.array(np.broadcast_to(np.asarray(value, np.float64), (self.n,)))
+        if not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"{name}: must be finite and >= 0 for each of the {self.n} "
+                             "particles")
+        return a
+
     def _open(self):
         pass
 
@@ -316,10 +374,17 @@ class _Writer:
         raise OutputError(f"--out {self.path}: {when} failed: {_why(e)}; nothing was written "
                           "under that name") from e
 
-    def write(self, t, x, v=None):
-        """Record a frame at time ``t`` [s]: ``x`` (N, 3) [m], ``v`` (N, 3) [m/s]."""
+    def write(self, t, x, v=None, energy=None):
+        """Record a frame at time ``t`` [s]: ``x`` (N, 3) [m], ``v`` (N, 3) [m/s]
+        (used when the writer records velocities), ``energy`` (3,) [J]: kinetic,
+        potential, total (needed when it records energies)."""
+        if self.record_energy:
+            if energy is None:
+                raise ValueError("energy: this writer records energies; pass the frame's "
+                                 "(kinetic, potential, total)")
+            energy = np.asarray(energy, np.float64).reshape(3)
         try:
-            self._write(t, x, v)
+            self._write(t, x, v, energy)
         except Exception as e:
             self._failed(e, f"writing frame {self.frames}")
         self.frames += 1
@@ -396,13 +461,15 @@ class _Npz(_Writer):
     fmt = "npz"
 
     def _open(self):
-        self.t, self.x, self.v = [], [], []
+        self.t, self.x, self.v, self.e = [], [], [], []
 
-    def _write(self, t, x, v=None):
+    def _write(self, t, x, v=None, energy=None):
         self.t.append(float(t))
         self.x.append(np.array(x, self.dtype))
         if self.record_v:
             self.v.append(np.array(v, self.dtype))
+        if self.record_energy:
+            self.e.append(energy)
 
     def _finish(self):
         arrays = dict(t=np.array(self.t, np.float64),
@@ -410,6 +477,8 @@ class _Npz(_Writer):
                       springs=self.springs, meta=np.array(self.meta))
         if self.record_v:
             arrays["v"] = np.array(self.v, self.dtype).reshape(-1, self.n, 3)
+        if self.record_energy:
+            arrays["energy"] = np.array(self.e, np.float64).reshape(-1, 3)
         with open(self.tmp, "wb") as fh:
             np.savez(fh, **arrays)
             fh.flush()
@@ -432,13 +501,17 @@ class _Hdf5(_Writer):
             self.sets[name] = f.create_dataset(name, (0, self.n, 3), self.dtype,
                                                maxshape=(None, self.n, 3),
                                                chunks=(1, rows, 3) if self.n else None)
+        if self.record_energy:
+            self.sets["energy"] = f.create_dataset("energy", (0, 3), np.float64,
+                                                   maxshape=(None, 3), chunks=(1024, 3))
         f.create_dataset("springs", data=self.springs)
         f.attrs["meta"] = self.meta
         f.swmr_mode = True
 
-    def _write(self, t, x, v=None):
+    def _write(self, t, x, v=None, energy=None):
         k = self.frames
-        for name, value in (("x", x), ("v", v), ("t", t)):  # t last: it counts the records
+        for name, value in (("x", x), ("v", v), ("energy", energy), ("t", t)):
+            # t last: it counts the records
             if name in self.sets:
                 ds = self.sets[name]
                 ds.resize(k + 1, axis=0)
@@ -466,125 +539,212 @@ class _Hdf5(_Writer):
 
 class _Vtk(_Writer):
     fmt = "vtk"
+    #: The partial is a directory: the frames, then meta.json and the index.
     is_dir = True
 
     def _open(self):
         self.meshio = need("meshio", "vtk", "--format vtk")
-        self.stem = os.path.splitext(os.path.basename(self.path))[0]
-        self.times = []
+        self.stem = os.path.basename(frames_dir(self.path))
+        self.times, self.energies = [], []
         self.cells = [("vertex", np.arange(self.n, dtype=np.int64).reshape(-1, 1))]
         if len(self.springs):
             self.cells.append(("line", self.springs))
+        self.point_data = {"id": np.arange(self.n, dtype=np.int64)}
+        if self.mass is not None:
+            self.point_data["mass"] = self.mass
+        if self.radius is not None:
+            self.point_data["radius"] = self.radius
 
-    def _write(self, t, x, v=None):
+    def _write(self, t, x, v=None, energy=None):
         name = f"{self.stem}_{self.frames:05d}.vtu"
-        data = {"velocity": np.asarray(v)} if self.record_v else {}
+        data = dict(self.point_data)
+        if self.record_v:
+            data["velocity"] = np.asarray(v)
         mesh = self.meshio.Mesh(np.asarray(x), self.cells if self.n else [], point_data=data)
         self.meshio.write(os.path.join(self.tmp, name), mesh, file_format="vtu")
         self.times.append((float(t), name))
+        if self.record_energy:
+            self.energies.append([float(e) for e in energy])
 
     def _finish(self):
-        # ParaView's time-series index; meshio writes frames but not this.
+        # ParaView's time-series index; meshio writes frames but not this.  The
+        # index is written into the partial and moved beside the frames folder
+        # when published, so its paths are relative to that place.  A time is
+        # written with 15 significant digits: 0.1 + 0.02 shows as 0.12.
         root = ET.Element("VTKFile", type="Collection", version="0.1")
         coll = ET.SubElement(root, "Collection")
         for t, name in self.times:
-            ET.SubElement(coll, "DataSet", timestep=repr(t), part="0", file=name)
+            ET.SubElement(coll, "DataSet", timestep=format(t, ".15g"), part="0",
+                          file=f"{self.stem}/{name}")
         ET.ElementTree(root).write(os.path.join(self.tmp, self.stem + ".pvd"),
                                    xml_declaration=True, encoding="utf-8")
+        # The exact float64 times (and energies) for load: the .vtu files
+        # meshio writes hold no field data.
+        meta = json.loads(self.meta)
+        meta["frame_times"] = [t for t, _ in self.times]
+        if self.record_energy:
+            meta["frame_energy"] = self.energies
         with open(os.path.join(self.tmp, "meta.json"), "w") as fh:
-            fh.write(self.meta)
+            json.dump(meta, fh)
+
+    def _unpublish(self, frames):
+        """Move the frames folder just published back into the partial."""
+        try:
+            os.rename(frames, self.tmp)
+        except OSError:
+            self.tmp = frames  # the message then names where the frames are
 
     def _publish(self):
-        if not os.path.lexists(self.path):
-            # rename(2) would replace an empty directory that appeared since
-            # this check; it never replaces a non-empty one.
-            os.rename(self.tmp, self.path)
+        frames = frames_dir(self.path)
+        index = os.path.join(frames, self.stem + ".pvd")
+        if not self.force:
+            if os.path.lexists(self.path) or os.path.lexists(frames):
+                self._appeared()
+            # The frames folder first, the index last: an index under its
+            # final name always has its frames.  rename(2) would replace an
+            # empty directory that appeared since this check; it never
+            # replaces a non-empty one, nor a file.
+            try:
+                os.rename(self.tmp, frames)
+            except OSError:
+                if os.path.lexists(frames):
+                    self._appeared()
+                raise
+            try:
+                os.link(index, self.path)  # fails if the name exists
+            except FileExistsError:
+                self._unpublish(frames)
+                self._appeared()
+            except OSError:
+                if os.path.lexists(self.path):
+                    self._unpublish(frames)
+                    self._appeared()
+                os.rename(index, self.path)
+            else:
+                os.remove(index)
             self.tmp = None
             return
-        if not self.force:
-            self._appeared()
         try:
             check_target(self.path, "vtk", force=True)  # still only our files?
         except OutputRefused:
             self._appeared()
-        # A directory cannot be renamed over a full one: move the old output
-        # into a fresh directory of ours, move the new one in, then delete the
+        # A directory cannot be renamed over a full one: move the old frames
+        # into a fresh directory of ours, move the new ones in, then delete the
         # old one's files by name (only those a vtk writer writes).
         parent = os.path.dirname(os.path.abspath(self.path))
-        old_home = tempfile.mkdtemp(prefix=f"{os.path.basename(self.path)}.old-{os.getpid()}-",
-                                    dir=parent)
-        old = os.path.join(old_home, "old")
-        os.rename(self.path, old)
-        os.rename(self.tmp, self.path)
-        self.tmp = None
-        ours = _vtk_names(self.stem)
-        for name in os.listdir(old):
-            p = os.path.join(old, name)
-            if ours(name) and os.path.isfile(p) and not os.path.islink(p):
-                os.remove(p)
+        old_home = None
+        if os.path.lexists(frames):
+            old_home = tempfile.mkdtemp(prefix=f"{os.path.basename(self.path)}.old-"
+                                               f"{os.getpid()}-", dir=parent)
+            os.rename(frames, os.path.join(old_home, "old"))
+        os.rename(self.tmp, frames)
         try:
-            os.rmdir(old)
-            os.rmdir(old_home)
-        except OSError:  # something else put a file there meanwhile: leave it
-            pass
+            os.replace(index, self.path)
+        except OSError:
+            self._unpublish(frames)
+            raise
+        self.tmp = None
+        if old_home is not None:
+            old = os.path.join(old_home, "old")
+            ours = _vtk_names(self.stem)
+            for name in os.listdir(old):
+                p = os.path.join(old, name)
+                if ours(name) and os.path.isfile(p) and not os.path.islink(p):
+                    os.remove(p)
+            try:
+                os.rmdir(old)
+                os.rmdir(old_home)
+            except OSError:  # something else put a file there meanwhile: leave it
+                pass
 
 
 _WRITERS = {"npz": _Npz, "hdf5": _Hdf5, "vtk": _Vtk}
 
 
-def open_writer(fmt, path, n, dtype, record_v=False, springs=(), meta=None, force=False):
+def open_writer(fmt, path, n, dtype, record_v=False, springs=(), meta=None, force=False,
+                record_energy=False, mass=None, radius=None):
     """A writer of ``fmt`` for ``n`` particles at ``path``.
 
-    ``write(t, x, v)`` per frame; use it as a context manager (commits on
-    success, removes its partial output on error).  Raises
+    ``write(t, x, v, energy)`` per frame; use it as a context manager
+    (commits on success, removes its partial output on error).  Raises
     :class:`OutputRefused` at once when ``path`` cannot be written (see
     :func:`check_target`; ``force`` replaces an existing output) or another
     process is writing it; ``write`` and the commit raise :class:`OutputError`
     when the disk is full or a write fails.
+
+    Parameters
+    ----------
+    record_v : bool
+        Store the velocities given to ``write`` (output key ``v``).
+    springs : array_like of int, shape (M, 2)
+        Particle pairs (lines in a picture or in ParaView).
+    meta : dict
+        Stored as JSON (``meta``).
+    record_energy : bool
+        Store the energies given to ``write``, (K, 3) [J] (output key ``energy``).
+    mass, radius : array_like, shape (N,) or scalar, optional
+        Per-particle mass [kg] and radius [m], written as VTK point data
+        (other formats ignore them).
     """
-    return _WRITERS[fmt](path, n, dtype, record_v, springs, meta, force)
+    return _WRITERS[fmt](path, n, dtype, record_v, springs, meta, force, record_energy, mass,
+                         radius)
 
 
 @dataclass
 class Result:
-    """A run output read back: ``t`` (K,), ``x`` (K, N, 3), ``v`` or None,
-    ``springs`` (M, 2), ``meta`` (dict)."""
+    """A run output read back: ``t`` (K,) [s], ``x`` (K, N, 3) [m], ``v`` or
+    None, ``springs`` (M, 2), ``meta`` (dict), ``energy`` (K, 3) [J] or None."""
 
     t: np.ndarray
     x: np.ndarray
     v: Optional[np.ndarray]
     springs: np.ndarray
     meta: dict
+    energy: Optional[np.ndarray] = None
 
 
 def load(path):
-    """Read an output written by ``fastparticles run`` (any format)."""
+    """Read an output written by ``fastparticles run`` or :meth:`Trajectory.save`.
+
+    ``path`` is a ``.npz`` or ``.h5`` file, a ``.pvd`` index (its frames in
+    the folder beside it), or a directory holding one ``.pvd`` index and its
+    frames (the VTK layout of earlier versions).
+    """
     path = str(path)
     if os.path.isdir(path):
-        return _load_vtk(path)
+        pvd = [p for p in os.listdir(path) if p.endswith(".pvd")]
+        if len(pvd) != 1:
+            raise ValueError(f"{path}: expected one .pvd index in the directory, found "
+                             f"{len(pvd)}")
+        return _load_pvd(os.path.join(path, pvd[0]), os.path.join(path, "meta.json"))
     fmt = format_for(path)
+    if fmt == "vtk":
+        return _load_pvd(path, os.path.join(frames_dir(path), "meta.json"))
     if fmt == "npz":
         with np.load(path) as d:
             return Result(d["t"], d["x"], d["v"] if "v" in d else None,
                           d["springs"] if "springs" in d else np.zeros((0, 2), np.int64),
-                          json.loads(str(d["meta"])) if "meta" in d else {})
+                          json.loads(str(d["meta"])) if "meta" in d else {},
+                          d["energy"] if "energy" in d else None)
     h5py = need("h5py", "hdf5", "reading an HDF5 output")
     with h5py.File(path, "r", swmr=True) as f:
         k = f["t"].shape[0]  # x may be one record ahead of t while a run writes
         return Result(f["t"][:k], f["x"][:k], f["v"][:k] if "v" in f else None,
                       f["springs"][()] if "springs" in f else np.zeros((0, 2), np.int64),
-                      json.loads(f.attrs.get("meta", "{}")))
+                      json.loads(f.attrs.get("meta", "{}")),
+                      f["energy"][:k] if "energy" in f else None)
 
 
-def _load_vtk(path):
+def _load_pvd(index, meta_file):
     meshio = need("meshio", "vtk", "reading a VTK output")
-    pvd = [p for p in os.listdir(path) if p.endswith(".pvd")]
-    if len(pvd) != 1:
-        raise ValueError(f"{path}: expected one .pvd index in the directory, found {len(pvd)}")
-    sets = ET.parse(os.path.join(path, pvd[0])).getroot().iter("DataSet")
+    base = os.path.dirname(os.path.abspath(index))
+    sets = ET.parse(index).getroot().iter("DataSet")
     t, x, v, springs = [], [], [], np.zeros((0, 2), np.int64)
     for ds in sets:
-        mesh = meshio.read(os.path.join(path, ds.get("file")))
+        name = ds.get("file") or ""
+        if os.path.isabs(name) or ".." in re.split(r"[/\\]", name):
+            raise ValueError(f"{index}: the frame {name!r} is outside the output's folder")
+        mesh = meshio.read(os.path.join(base, name))
         t.append(float(ds.get("timestep")))
         x.append(mesh.points)
         if "velocity" in mesh.point_data:
@@ -592,9 +752,15 @@ def _load_vtk(path):
         for block in mesh.cells:
             if block.type == "line":
                 springs = block.data.astype(np.int64)
-    meta_file = os.path.join(path, "meta.json")
     meta = {}
     if os.path.exists(meta_file):
         with open(meta_file) as fh:
             meta = json.load(fh)
-    return Result(np.array(t), np.array(x), np.array(v) if v else None, springs, meta)
+    exact = meta.pop("frame_times", None)
+    if exact is not None and len(exact) == len(t) and np.allclose(exact, t, rtol=1e-14,
+                                                                  atol=0):
+        t = exact  # the index's times are rounded to 15 digits
+    energy = meta.pop("frame_energy", None)
+    energy = np.array(energy, np.float64).reshape(-1, 3) if energy is not None else None
+    return Result(np.array(t, np.float64), np.array(x), np.array(v) if v else None, springs,
+                  meta, energy)
