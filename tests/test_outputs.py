@@ -94,18 +94,28 @@ def test_hdf5_is_readable_while_the_run_writes(tmp_path):
     assert not os.path.exists(partial) and os.listdir(tmp_path) == ["a.h5"]
 
 
+def names(fmt, p):
+    """What an output ``p`` is on disk: the file, and a vtk output's frames folder."""
+    return sorted([p.name, p.stem] if fmt == "vtk" else [p.name])
+
+
 def test_vtk_read_back_with_meshio(tmp_path):
-    p = tmp_path / "a.vtk"
+    p = tmp_path / "a.pvd"
     t, x, v = write("vtk", p)
-    assert p.is_dir()
-    root = ET.parse(p / "a.pvd").getroot()
+    # ParaView's layout: the index file, and the frames in a folder beside it
+    assert p.is_file() and (tmp_path / "a").is_dir()
+    assert sorted(os.listdir(tmp_path)) == ["a", "a.pvd"]
+    root = ET.parse(p).getroot()
     assert root.get("type") == "Collection"
     sets = list(root.iter("DataSet"))
     assert [float(s.get("timestep")) for s in sets] == list(t)
+    assert [s.get("file") for s in sets] == [f"a/a_{j:05d}.vtu" for j in range(len(t))]
     for j, s in enumerate(sets):
-        mesh = meshio.read(p / s.get("file"))
+        mesh = meshio.read(tmp_path / s.get("file"))
         np.testing.assert_array_equal(mesh.points, x[j])
         np.testing.assert_array_equal(mesh.point_data["velocity"], v[j])
+        np.testing.assert_array_equal(mesh.point_data["id"], np.arange(N))
+        assert "mass" not in mesh.point_data and "radius" not in mesh.point_data
         cells = {c.type: c.data for c in mesh.cells}
         np.testing.assert_array_equal(cells["vertex"].ravel(), np.arange(N))
         np.testing.assert_array_equal(cells["line"], SPRINGS)
@@ -115,16 +125,86 @@ def test_vtk_read_back_with_meshio(tmp_path):
     np.testing.assert_array_equal(r.springs, SPRINGS)
 
 
+def test_vtk_times_have_15_digits_in_the_index_and_load_exactly(tmp_path):
+    p = tmp_path / "a.pvd"
+    t = np.array([0.0, 0.1 + 0.02, 1 / 3])  # 0.12000000000000001, 0.3333333333333333
+    x = np.random.default_rng(2).random((3, N, 3))
+    with outputs.open_writer("vtk", p, N, np.float64) as w:
+        for j in range(3):
+            w.write(t[j], x[j])
+    stamps = [s.get("timestep") for s in ET.parse(p).getroot().iter("DataSet")]
+    assert stamps == ["0", "0.12", "0.333333333333333"]
+    r = outputs.load(p)
+    np.testing.assert_array_equal(r.t, t)  # the exact float64s, from meta.json
+    assert "frame_times" not in r.meta
+
+
+def test_vtk_point_data_mass_and_radius(tmp_path):
+    p = tmp_path / "a.pvd"
+    mass = np.linspace(0.5, 2.0, N)
+    radius = np.full(N, 0.03)
+    t, x, _ = frames(2)
+    with outputs.open_writer("vtk", p, N, np.float64, mass=mass, radius=radius) as w:
+        for j in range(2):
+            w.write(t[j], x[j])
+    for j in range(2):
+        mesh = meshio.read(tmp_path / "a" / f"a_{j:05d}.vtu")
+        np.testing.assert_array_equal(mesh.point_data["mass"], mass)
+        np.testing.assert_array_equal(mesh.point_data["radius"], radius)
+        assert mesh.point_data["id"].dtype == np.int64
+    with pytest.raises(ValueError, match="radius: must be finite and >= 0"):
+        outputs.open_writer("vtk", tmp_path / "b.pvd", N, np.float64, radius=-1.0)
+    assert sorted(os.listdir(tmp_path)) == ["a", "a.pvd"]
+
+
+def test_vtk_loads_the_directory_layout_of_earlier_versions(tmp_path):
+    old = tmp_path / "r.vtk"  # a directory: r.pvd, frames and meta.json side by side
+    old.mkdir()
+    t, x, v = frames(2)
+    for j in range(2):
+        meshio.write(old / f"r_{j:05d}.vtu",
+                     meshio.Mesh(x[j], [("vertex", np.arange(N).reshape(-1, 1))],
+                                 point_data={"velocity": v[j]}), file_format="vtu")
+    root = ET.Element("VTKFile", type="Collection", version="0.1")
+    coll = ET.SubElement(root, "Collection")
+    for j in range(2):
+        ET.SubElement(coll, "DataSet", timestep=repr(float(t[j])), part="0",
+                      file=f"r_{j:05d}.vtu")
+    ET.ElementTree(root).write(old / "r.pvd")
+    (old / "meta.json").write_text('{"steps": 9}')
+    r = outputs.load(old)
+    np.testing.assert_array_equal(r.x, x)
+    np.testing.assert_array_equal(r.v, v)
+    np.testing.assert_array_equal(r.t, t)
+    assert r.meta == {"steps": 9}
+
+
+def test_vtk_index_naming_a_frame_outside_its_folder_is_refused(tmp_path):
+    p = tmp_path / "a.pvd"
+    p.write_text('<VTKFile type="Collection"><Collection>'
+                 '<DataSet timestep="0" file="../../etc/passwd"/></Collection></VTKFile>')
+    with pytest.raises(ValueError, match="outside the output's folder"):
+        outputs.load(p)
+
+
+def test_vtk_suffix_and_format_need_a_pvd_index():
+    with pytest.raises(ValueError, match=r"name its index x\.pvd"):
+        outputs.format_for("x.vtk")
+    with pytest.raises(ValueError, match=r"name its index x\.pvd"):
+        outputs.format_for("x.vtkdir", "vtk")
+    assert outputs.format_for("x.pvd") == "vtk" and outputs.FORMATS["vtk"] == ".pvd"
+
+
 def test_vtk_replaces_an_existing_output_with_force(tmp_path):
-    p = tmp_path / "a.vtk"
+    p = tmp_path / "a.pvd"
     write("vtk", p, k=4)
     write("vtk", p, k=2, force=True)
     assert len(outputs.load(p).t) == 2
-    assert sorted(os.listdir(tmp_path)) == ["a.vtk"]
-    assert sorted(os.listdir(p)) == ["a.pvd", "a_00000.vtu", "a_00001.vtu", "meta.json"]
+    assert sorted(os.listdir(tmp_path)) == ["a", "a.pvd"]
+    assert sorted(os.listdir(tmp_path / "a")) == ["a_00000.vtu", "a_00001.vtu", "meta.json"]
 
 
-@pytest.mark.parametrize("fmt, suffix", [("npz", ".npz"), ("hdf5", ".h5"), ("vtk", ".vtk")])
+@pytest.mark.parametrize("fmt, suffix", [("npz", ".npz"), ("hdf5", ".h5"), ("vtk", ".pvd")])
 def test_failed_run_leaves_nothing_and_keeps_an_old_output(tmp_path, fmt, suffix):
     p = tmp_path / ("a" + suffix)
     t, x, _ = frames()
@@ -139,13 +219,13 @@ def test_failed_run_leaves_nothing_and_keeps_an_old_output(tmp_path, fmt, suffix
             w.write(t[0], x[0])
             raise RuntimeError("boom")
     assert len(outputs.load(p).t) == 3  # the earlier output, untouched
-    assert os.listdir(tmp_path) == [p.name]
+    assert sorted(os.listdir(tmp_path)) == names(fmt, p)
 
 
 def test_format_from_suffix():
     assert outputs.format_for("a.npz") == "npz"
     assert outputs.format_for("a.hdf5") == "hdf5" and outputs.format_for("a.H5") == "hdf5"
-    assert outputs.format_for("a.vtk") == "vtk"
+    assert outputs.format_for("a.pvd") == "vtk"
     assert outputs.format_for("a.bin", "npz") == "npz"
     with pytest.raises(ValueError, match="cannot tell the format"):
         outputs.format_for("a.bin")
@@ -174,7 +254,7 @@ restitution = 0.2
 """
 
 
-@pytest.mark.parametrize("suffix", [".npz", ".h5", ".vtk"])
+@pytest.mark.parametrize("suffix", [".npz", ".h5", ".pvd"])
 def test_run_frames_equal_scene_run_recording(tmp_path, suffix):
     path = tmp_path / "c.toml"
     path.write_text(SCENE)
@@ -211,7 +291,7 @@ def test_overrides_replace_file_values():
 
 
 # -- what an output path may and may not do ------------------------------------------
-FORMAT_SUFFIX = [("npz", ".npz"), ("hdf5", ".h5"), ("vtk", ".vtk")]
+FORMAT_SUFFIX = [("npz", ".npz"), ("hdf5", ".h5"), ("vtk", ".pvd")]
 
 
 def tree(root):
@@ -235,29 +315,50 @@ def test_an_existing_output_is_refused_without_force(tmp_path, fmt, suffix):
         outputs.open_writer(fmt, p, N, np.float64)
     assert tree(tmp_path) == before
     write(fmt, p, k=2, force=True)
-    assert len(outputs.load(p).t) == 2 and os.listdir(tmp_path) == [p.name]
+    assert len(outputs.load(p).t) == 2 and sorted(os.listdir(tmp_path)) == names(fmt, p)
 
 
 @pytest.mark.parametrize("force", [False, True])
 def test_vtk_never_deletes_a_directory_of_user_files(tmp_path, force):
-    p = tmp_path / "mine"
-    p.mkdir()
-    (p / "thesis.tex").write_text("years of work")
-    (p / "sub").mkdir()
-    (p / "sub" / "data.csv").write_text("1,2,3")
+    mine = tmp_path / "mine"  # where the frames of mine.pvd would go
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    (mine / "sub").mkdir()
+    (mine / "sub" / "data.csv").write_text("1,2,3")
     before = tree(tmp_path)
-    with pytest.raises(outputs.OutputRefused, match="thesis.tex|exists"):
-        write("vtk", p, force=force)
+    with pytest.raises(outputs.OutputRefused, match="thesis.tex"):
+        write("vtk", tmp_path / "mine.pvd", force=force)
+    assert tree(tmp_path) == before
+    (tmp_path / "dir.pvd").mkdir()  # a directory where the index goes
+    (tmp_path / "dir.pvd" / "keep").write_text("x")
+    before = tree(tmp_path)
+    with pytest.raises(outputs.OutputRefused, match="is a directory"):
+        write("vtk", tmp_path / "dir.pvd", force=force)
+    (tmp_path / "frames").write_text("a file where the frames folder goes")
+    with pytest.raises(outputs.OutputRefused, match="is not a directory"):
+        write("vtk", tmp_path / "frames.pvd", force=force)
+    before["frames"] = b"a file where the frames folder goes"
     assert tree(tmp_path) == before
 
 
 def test_vtk_with_force_keeps_a_user_file_added_to_an_old_output(tmp_path):
-    p = tmp_path / "a.vtk"
+    p = tmp_path / "a.pvd"
     write("vtk", p, k=3)
-    (p / "notes.txt").write_text("mine")
+    (tmp_path / "a" / "notes.txt").write_text("mine")
     with pytest.raises(outputs.OutputRefused, match="notes.txt"):
         write("vtk", p, k=2, force=True)
-    assert (p / "notes.txt").read_text() == "mine" and len(outputs.load(p).t) == 3
+    assert (tmp_path / "a" / "notes.txt").read_text() == "mine"
+    assert len(outputs.load(p).t) == 3
+
+
+def test_vtk_frames_folder_alone_counts_as_an_existing_output(tmp_path):
+    p = tmp_path / "a.pvd"
+    write("vtk", p, k=3)
+    p.unlink()  # e.g. a user removed the index but not the frames
+    with pytest.raises(outputs.OutputRefused, match=r"exists \(its frames folder"):
+        write("vtk", p, k=2)
+    write("vtk", p, k=2, force=True)
+    assert len(outputs.load(p).t) == 2 and sorted(os.listdir(tmp_path)) == ["a", "a.pvd"]
 
 
 @pytest.mark.parametrize("fmt, suffix", [("npz", ".npz"), ("hdf5", ".h5")])
@@ -309,30 +410,54 @@ def test_a_second_writer_is_refused_and_partials_are_unique(tmp_path, fmt, suffi
     assert str(os.getpid()) in os.path.basename(first.tmp)
     first.write(t[1], x[1])
     first.commit()
-    assert len(outputs.load(p).t) == 2 and os.listdir(tmp_path) == [p.name]
+    assert len(outputs.load(p).t) == 2 and sorted(os.listdir(tmp_path)) == names(fmt, p)
     # the lock went with the writer: the next one may start
     write(fmt, p, k=3, force=True)
     assert len(outputs.load(p).t) == 3
 
 
-@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
-def test_an_output_that_appears_meanwhile_is_not_replaced(tmp_path, fmt, suffix):
+@pytest.mark.parametrize("fmt, suffix, appears", [("npz", ".npz", "a.npz"),
+                                                   ("hdf5", ".h5", "a.h5"),
+                                                   ("vtk", ".pvd", "a.pvd"),
+                                                   ("vtk", ".pvd", "a/other.txt")])
+def test_an_output_that_appears_meanwhile_is_not_replaced(tmp_path, fmt, suffix, appears):
     p = tmp_path / ("a" + suffix)
     t, x, _ = frames()
     w = outputs.open_writer(fmt, p, N, np.float64)
     w.write(t[0], x[0])
-    if fmt == "vtk":
-        p.mkdir()
-        (p / "other.txt").write_text("someone else's")
-    else:
-        p.write_text("someone else's")
+    mine = tmp_path / appears
+    mine.parent.mkdir(exist_ok=True)
+    mine.write_text("someone else's")
     with pytest.raises(outputs.OutputError, match="appeared while the run wrote it") as e:
         w.commit()
-    mine = p / "other.txt" if fmt == "vtk" else p
     assert mine.read_text() == "someone else's"
     kept = str(e.value).rsplit(" at ", 1)[1]  # the run's frames, named in the message
     assert kept.startswith(str(p) + ".partial-") and os.path.exists(kept)
-    assert sorted(os.listdir(tmp_path)) == sorted([p.name, os.path.basename(kept)])
+    top = appears.split("/")[0]
+    assert sorted(os.listdir(tmp_path)) == sorted([top, os.path.basename(kept)])
+
+
+def test_vtk_an_index_that_appears_after_the_frames_moved_is_kept(tmp_path, monkeypatch):
+    # The index appears in the instant between the frames folder and the
+    # index being moved into place: the frames go back into the partial.
+    p = tmp_path / "a.pvd"
+    t, x, _ = frames()
+    w = outputs.open_writer("vtk", p, N, np.float64)
+    w.write(t[0], x[0])
+    real_link = os.link
+
+    def link(src, dst, *a, **k):
+        if str(dst) == str(p):
+            p.write_text("someone else's")
+        return real_link(src, dst, *a, **k)
+    monkeypatch.setattr(os, "link", link)
+    with pytest.raises(outputs.OutputError, match="appeared while the run wrote it") as e:
+        w.commit()
+    monkeypatch.undo()
+    assert p.read_text() == "someone else's"
+    kept = str(e.value).rsplit(" at ", 1)[1]
+    assert sorted(os.listdir(kept)) == ["a.pvd", "a_00000.vtu", "meta.json"]
+    assert sorted(os.listdir(tmp_path)) == sorted(["a.pvd", os.path.basename(kept)])
 
 
 def enospc(*a, **k):
@@ -400,19 +525,19 @@ def test_with_force_a_directory_that_appears_meanwhile_is_not_replaced(tmp_path)
 
 
 def test_remove_abandoned_removes_only_the_named_writers_partials(tmp_path):
-    p = tmp_path / "a.vtk"
-    dead = tmp_path / "a.vtk.partial-4242-abc_12"
+    p = tmp_path / "a.pvd"
+    dead = tmp_path / "a.pvd.partial-4242-abc_12"
     dead.mkdir()
     (dead / "a_00000.vtu").write_text("frame")
-    (tmp_path / "a.vtk.partial-4343-xyz").mkdir()  # another writer's
-    (tmp_path / "b.vtk.partial-4242-abc").mkdir()  # another output's
-    (tmp_path / "a.vtk.partial-4242-abc.txt").write_text("not our pattern")
+    (tmp_path / "a.pvd.partial-4343-xyz").mkdir()  # another writer's
+    (tmp_path / "b.pvd.partial-4242-abc").mkdir()  # another output's
+    (tmp_path / "a.pvd.partial-4242-abc.txt").write_text("not our pattern")
     with outputs.lock(p, "busy"):  # a writer is active: nothing is touched
         assert outputs.remove_abandoned(p, {4242}) == []
     assert outputs.remove_abandoned(p, {4242}) == [dead.name]
-    assert sorted(os.listdir(tmp_path)) == ["a.vtk.partial-4242-abc.txt",
-                                            "a.vtk.partial-4343-xyz", "b.vtk.partial-4242-abc"]
-    user = tmp_path / "a.vtk.partial-4343-xyz" / "mine.txt"
+    assert sorted(os.listdir(tmp_path)) == ["a.pvd.partial-4242-abc.txt",
+                                            "a.pvd.partial-4343-xyz", "b.pvd.partial-4242-abc"]
+    user = tmp_path / "a.pvd.partial-4343-xyz" / "mine.txt"
     user.write_text("x")
     assert outputs.remove_abandoned(p, {4343}) == []  # a file we did not write: kept
     assert user.read_text() == "x"

@@ -11,11 +11,13 @@ from .forces import Drag, ForceField, Gravity, Springs
 from .integrators import names as methods
 from .planes import Plane
 from .scene import Scene
-from .trajectory import Energy, Trajectory
+from .scenefile import LoadedScene, load_scene
+from .trajectory import Energy, Trajectory, load_trajectory, trajectory_energies
 from .tracers import Tracers
 
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
            "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods",
-           "builders", "__version__"]
+           "builders", "load_scene", "LoadedScene", "load_trajectory", "trajectory_energies",
+           "__version__"]

@@ -86,7 +86,8 @@ def _run_arguments(p):
     p.add_argument("scene", nargs="?", metavar="SCENE.toml",
                    help="scene file (default: the built-in demo, a cloth in the rain)")
     p.add_argument("--out", metavar="PATH", help="write the recorded frames here "
-                   "(.npz, .h5, or a .vtk directory of .vtu frames plus a .pvd index)")
+                   "(.npz, .h5, or .pvd: a ParaView index plus a folder of .vtu frames "
+                   "beside it, PATH without .pvd)")
     _format_option(p)
     p.add_argument("--force", action="store_true",
                    help="replace an existing output (only one that fastparticles wrote)")
@@ -137,7 +138,8 @@ def _run_demo(args, progress):
     else:
         with outputs.open_writer(fmt, args.out, scene.n, scene.dtype, settings.record_v,
                                  meta={"scene": "demo", "method": settings.method,
-                                       "dt": settings.dt}, force=args.force) as w:
+                                       "dt": settings.dt}, force=args.force,
+                                 mass=scene.mass) as w:
             report = runner.execute(scene, settings, w, progress, "demo")
     print("\n".join(report.lines()))
     return 0
@@ -200,11 +202,15 @@ def _batch(args):
 def _render_arguments(p):
     p.add_argument("result", metavar="RESULT", help="an output of run or batch")
     p.add_argument("--out", required=True, metavar="FILE.png|FILE.gif")
-    p.add_argument("--frame", type=int, default=-1, help="frame of a PNG (default the last)")
+    p.add_argument("--frame", type=int, default=None,
+                   help="frame of a PNG, negative from the end (default: the frame where "
+                        "the particles spread most)")
     p.add_argument("--max-frames", type=_count(1), default=120, help="GIF frames at most")
     p.add_argument("--fps", type=_count(1), default=20, help="GIF frames per second")
     p.add_argument("--elev", type=float, default=20.0, help="view elevation [degrees]")
     p.add_argument("--azim", type=float, default=-60.0, help="view azimuth [degrees]")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="frames drawn, on stderr (default: when stderr is a terminal)")
 
 
 @subcommand("render", "draw a run output as a PNG or an animated GIF", _render_arguments)
@@ -214,7 +220,8 @@ def _render(args):
     if not os.path.exists(args.result):
         raise UsageError(f"{args.result}: no such output")
     render(args.result, args.out, frame=args.frame, max_frames=args.max_frames, fps=args.fps,
-           elev=args.elev, azim=args.azim)
+           elev=args.elev, azim=args.azim,
+           progress="auto" if args.progress is None else args.progress)
     print(f"wrote {args.out}")
     return 0
 

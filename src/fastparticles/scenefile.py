@@ -935,3 +935,84 @@ def build(spec):
                                          f"({scene.n} particles so far); use fewer "
                                          "particles"]) from None
     return scene, pairs
+
+
+# -- Python access to what `fastparticles run` builds --------------------------
+@dataclass(frozen=True)
+class LoadedScene:
+    """A scene file as ``fastparticles run`` builds it; unpacks as ``scene,
+    settings = load_scene(path)``.
+
+    Attributes
+    ----------
+    scene : Scene
+        The built scene, at t = 0.
+    settings : RunSettings
+        The file's [run] table (with any overrides): method, dt, t_end or
+        steps, record_every, record_v, rtol, atol.
+    """
+
+    scene: object
+    settings: RunSettings
+
+    def __iter__(self):
+        return iter((self.scene, self.settings))
+
+    def run(self):
+        """Run the scene as ``fastparticles run`` does; returns a :class:`Trajectory`.
+
+        Takes ``settings.n_steps()`` steps of ``settings.dt`` with
+        ``settings.method`` and records the frames the command writes (the
+        start, every ``settings.every()`` steps and the end; velocities when
+        ``settings.record_v``).  ``settings.rtol``/``atol`` go to an adaptive
+        method when set.
+        """
+        s, scene = self.settings, self.scene
+        tol = {k: getattr(s, k) for k in ("rtol", "atol") if getattr(s, k) is not None}
+        return scene.run(scene.t + s.n_steps() * s.dt, dt=s.dt, method=s.method,
+                         record_every=s.every(), record_v=bool(s.record_v), **tol)
+
+
+def load_scene(path, **overrides):
+    """Read, check and build the scene file ``path`` as ``fastparticles run`` does.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A scene file (TOML).
+    **overrides
+        Values replacing the file's [run] ones, as the command's options do:
+        ``method``, ``dt``, ``t_end``, ``steps`` (one of ``t_end``/``steps``
+        replaces the other), ``record_every``, ``record_v``.  None keeps
+        the file's value.
+
+    Returns
+    -------
+    LoadedScene
+        ``(scene, settings)``; ``.run()`` runs it as the command would.
+
+    Raises
+    ------
+    SceneFileError
+        The file is invalid (every problem named, with its key and a fix),
+        or the scene cannot be built.
+    TypeError
+        An unknown override.
+    """
+    from .runner import with_overrides
+
+    known = ("method", "dt", "t_end", "steps", "record_every", "record_v")
+    unknown = sorted(set(overrides) - set(known))
+    if unknown:
+        raise TypeError(f"load_scene: unknown override {unknown[0]!r}; use one of "
+                        f"{', '.join(known)}")
+    spec = load(path)
+    settings = with_overrides(spec.run, **overrides)
+    settings.n_steps()  # a ValueError for too many steps now, not at run
+    try:
+        scene, _ = build(spec)
+    except SceneFileError:
+        raise
+    except (ValueError, TypeError) as e:
+        raise SceneFileError(path, [f"cannot build the scene: {e}"]) from None
+    return LoadedScene(scene, settings)
