@@ -244,11 +244,11 @@ def test_outputs_in_the_way_fail_their_scene_and_are_kept(scenes, tmp_path):
     assert (out / "a.npz" / "keep.txt").read_text() == "mine"
     assert sorted(os.listdir(out)) == ["a.npz", "b.npz"]
     vtk = tmp_path / "vtk"
-    (vtk / "b.vtk").mkdir(parents=True)
-    (vtk / "b.vtk" / "keep.txt").write_text("mine")
+    (vtk / "b").mkdir(parents=True)  # the frames folder of b.pvd
+    (vtk / "b" / "keep.txt").write_text("mine")
     r = cli("batch", scenes / "b.toml", "--out", vtk, "--format", "vtk", "--force")
     assert r.returncode == 1 and "keep.txt" in r.stdout, r.stdout + r.stderr
-    assert os.listdir(vtk / "b.vtk") == ["keep.txt"]
+    assert os.listdir(vtk / "b") == ["keep.txt"]
 
 
 def test_an_out_that_is_a_file_is_refused(scenes, tmp_path):

@@ -92,9 +92,15 @@ def test_method_choices_come_from_the_registry(chain):
 
 
 def test_format_option_and_bad_suffix(chain, tmp_path):
-    r = cli("run", chain, "--out", tmp_path / "x.vtkdir", "--format", "vtk")
+    r = cli("run", chain, "--out", tmp_path / "x.pvd", "--format", "vtk")
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "x.vtkdir" / "x.pvd").exists()
+    assert (tmp_path / "x.pvd").is_file() and (tmp_path / "x" / "x_00000.vtu").is_file()
+    # a VTK output is named by its .pvd index
+    for args in (("--out", tmp_path / "y.vtkdir", "--format", "vtk"),
+                 ("--out", tmp_path / "y.vtk")):
+        r = cli("run", chain, *args)
+        assert r.returncode == 2 and "name its index" in r.stderr, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["chain.toml", "x", "x.pvd"]
     r = cli("run", chain, "--out", tmp_path / "x.bin")
     assert r.returncode == 2 and "cannot tell the format" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "x.bin").exists()
@@ -215,7 +221,7 @@ def test_every_batch_override_is_used(chain, tmp_path):
             "--dt", 0.002, "--t-end", 0.03, "--record-every", 5, "--record-v")
     assert r.returncode == 0, r.stdout + r.stderr
     from fastparticles import outputs
-    got = outputs.load(out / "chain.vtk")
+    got = outputs.load(out / "chain.pvd")
     assert got.v is not None and got.v.shape == (4, 6, 3)
     np.testing.assert_allclose(got.t, [0.0, 0.01, 0.02, 0.03], rtol=1e-12)
     assert (got.meta["method"], got.meta["dt"], got.meta["steps"]) == ("rk4", 0.002, 15)

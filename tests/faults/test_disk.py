@@ -7,7 +7,7 @@ import pytest
 
 from faultkit import cli, scene
 
-FORMATS = [("npz", "r.npz"), ("hdf5", "r.h5"), ("vtk", "r.vtk")]
+FORMATS = [("npz", "r.npz"), ("hdf5", "r.h5"), ("vtk", "r.pvd")]
 
 
 @pytest.mark.parametrize("fmt, name", FORMATS)

@@ -11,7 +11,7 @@ from faultkit import cli, kill, partials, scene, start, wait_for
 
 pytestmark = pytest.mark.faults
 
-FORMATS = [("npz", "r.npz"), ("hdf5", "r.h5"), ("vtk", "r.vtk")]
+FORMATS = [("npz", "r.npz"), ("hdf5", "r.h5"), ("vtk", "r.pvd")]
 
 
 def progressed(fmt, directory, name):
