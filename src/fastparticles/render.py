@@ -167,7 +167,9 @@ def render(result, out, frame=None, max_points=20_000, max_frames=120, fps=20, s
         lines = Line3DCollection(np.stack([x0[springs[:, 0]], x0[springs[:, 1]]], axis=1),
                                  colors="0.35", linewidths=0.4, alpha=0.6)
         ax.add_collection3d(lines, autolim=False)
-    label = ax.set_title("")
+    # A figure text, not the axes' title: its place is fixed, so the blitted
+    # GIF frames and a PNG put it at the same pixels.
+    label = fig.text(0.5, 0.9, "", ha="center", va="center", fontsize=12)
     moving = [a for a in (lines, pts) if a is not None]
 
     def update(j):
@@ -211,7 +213,7 @@ def _gif(fig, ax, moving, label, update, frames, out, fps, progress):
             for a in moving:
                 a.do_3d_projection()  # Axes3D.draw would: project to the view
                 ax.draw_artist(a)
-            ax.draw_artist(label)
+            fig.draw_artist(label)
             rgba = np.asarray(canvas.buffer_rgba())
             images.append(Image.fromarray(rgba[..., :3]).quantize(256))
             bar.update(1)
