@@ -637,7 +637,16 @@ class _Vtk(_Writer):
             old_home = tempfile.mkdtemp(prefix=f"{os.path.basename(self.path)}.old-"
                                                f"{os.getpid()}-", dir=parent)
             os.rename(frames, os.path.join(old_home, "old"))
-        os.rename(self.tmp, frames)
+        try:
+            os.rename(self.tmp, frames)
+        except OSError:
+            if old_home is not None:  # put the old frames back where they were
+                try:
+                    os.rename(os.path.join(old_home, "old"), frames)
+                    os.rmdir(old_home)
+                except OSError:
+                    pass
+            raise
         try:
             os.replace(index, self.path)
         except OSError:
