@@ -541,3 +541,24 @@ def test_remove_abandoned_removes_only_the_named_writers_partials(tmp_path):
     user.write_text("x")
     assert outputs.remove_abandoned(p, {4343}) == []  # a file we did not write: kept
     assert user.read_text() == "x"
+
+
+def test_vtk_force_keeps_the_old_output_when_the_new_one_cannot_move_in(tmp_path, monkeypatch):
+    p = tmp_path / "a.pvd"
+    write("vtk", p, k=3)
+    t, x, _ = frames()
+    w = outputs.open_writer("vtk", p, N, np.float64, force=True)
+    w.write(t[0], x[0])
+    real_rename, partial = os.rename, w.tmp
+
+    def rename(src, dst, *a, **k):
+        if str(src) == partial:
+            raise OSError(5, "Input/output error")
+        return real_rename(src, dst, *a, **k)
+    monkeypatch.setattr(os, "rename", rename)
+    with pytest.raises(outputs.OutputError, match="cannot move the output into place") as e:
+        w.commit()
+    monkeypatch.undo()
+    assert len(outputs.load(p).t) == 3  # the old output, whole, where it was
+    assert str(e.value).endswith(partial) and os.path.isdir(partial)
+    assert sorted(os.listdir(tmp_path)) == sorted(["a", "a.pvd", os.path.basename(partial)])
