@@ -204,18 +204,28 @@ def _gif(fig, ax, moving, label, update, frames, out, fps, progress):
     background = canvas.copy_from_bbox(fig.bbox)
     for a in moving + [label]:
         a.set_visible(True)
+    def draw(j):
+        update(j)
+        canvas.restore_region(background)
+        for a in moving:
+            a.do_3d_projection()  # Axes3D.draw would: project to the view
+            ax.draw_artist(a)
+        fig.draw_artist(label)
+        return Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+
+    # One palette for the whole GIF, from the first, middle and last frames
+    # (median cut, once): mapping each frame to it is ~50x faster than a
+    # median cut per frame, and the colours do not flicker between frames.
+    sample = [draw(frames[i]) for i in sorted({0, len(frames) // 2, len(frames) - 1})]
+    strip = Image.new("RGB", (sample[0].width, sample[0].height * len(sample)))
+    for i, im in enumerate(sample):
+        strip.paste(im, (0, i * im.height))
+    palette = strip.quantize(256)
     images = []
     bar = _progress(len(frames), progress)
     try:
         for j in frames:
-            update(j)
-            canvas.restore_region(background)
-            for a in moving:
-                a.do_3d_projection()  # Axes3D.draw would: project to the view
-                ax.draw_artist(a)
-            fig.draw_artist(label)
-            rgba = np.asarray(canvas.buffer_rgba())
-            images.append(Image.fromarray(rgba[..., :3]).quantize(256))
+            images.append(draw(j).quantize(palette=palette, dither=Image.Dither.NONE))
             bar.update(1)
     finally:
         bar.close()
