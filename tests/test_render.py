@@ -64,9 +64,9 @@ def test_gif_has_every_frame_and_matches_the_pngs(saved, tmp_path):
         assert im.info["duration"] == 200  # 5 frames per second
     # each GIF frame is the picture of its frame (the blitted points and
     # title over the background), up to the GIF's 256 colours
-    for j in (0, 2, 4):
+    for j in range(5):
         render(saved, tmp_path / f"{j}.png", frame=j)
-    for j, other in ((0, 2), (2, 4), (4, 0)):
+    for j, other in ((0, 2), (1, 3), (2, 4), (3, 0), (4, 0)):
         g = pixels(gif, j)
         same = np.mean(np.abs(g - pixels(tmp_path / f"{j}.png")))
         assert same < 0.2

@@ -204,6 +204,7 @@ def _gif(fig, ax, moving, label, update, frames, out, fps, progress):
     background = canvas.copy_from_bbox(fig.bbox)
     for a in moving + [label]:
         a.set_visible(True)
+
     def draw(j):
         update(j)
         canvas.restore_region(background)
@@ -213,61 +214,17 @@ def _gif(fig, ax, moving, label, update, frames, out, fps, progress):
         fig.draw_artist(label)
         return Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
 
-    # One palette for the whole GIF, from the first, middle and last frames:
-    # mapping each frame to it is ~10x faster than a median cut per frame,
-    # and colours do not flicker between frames.
-    sample = [draw(frames[i]) for i in sorted({0, len(frames) // 2, len(frames) - 1})]
-    palette = _Palette(np.concatenate([np.asarray(im) for im in sample]))
+    # Each frame gets its own 256 colours (PIL's median cut, as the GIF writer
+    # would do): a palette shared by all frames, taken from a few of them,
+    # misses the colours of the frames between (a fountain's drops turn grey).
     images = []
     bar = _progress(len(frames), progress)
     try:
         for j in frames:
-            images.append(palette.image(np.asarray(draw(j))))
+            images.append(draw(j).quantize(256))
             bar.update(1)
     finally:
         bar.close()
     images[0].save(out, format="GIF", save_all=True, append_images=images[1:],
                    duration=int(round(1000 / fps)), loop=0)
 
-
-class _Palette:
-    """256 colours for a GIF, and the nearest of them for any RGB colour.
-
-    The first half holds the sample's most frequent colours exactly (the
-    background: a median cut turns white into 252, and PIL's own mapping to
-    a given palette is not exact either), the second half a median cut of
-    the sample.  Each colour is looked up once, then kept in a table.
-    """
-
-    def __init__(self, sample):
-        from PIL import Image
-
-        keys, counts = np.unique(self._keys(sample), return_counts=True)
-        exact = keys[np.argsort(-counts, kind="stable")[:128]]
-        exact = np.stack([exact >> 16, (exact >> 8) & 255, exact & 255], axis=1)
-        cut = np.array(Image.fromarray(sample).quantize(128).getpalette()[:3 * 128])
-        colours = np.concatenate([exact, cut.reshape(-1, 3)])[:256]
-        self.colours = colours.astype(np.int64)
-        self.flat = list(self.colours.astype(np.uint8).ravel())
-        self.table = np.full(1 << 24, -1, np.int16)  # colour key -> palette index
-
-    @staticmethod
-    def _keys(rgb):
-        rgb = rgb.reshape(-1, 3).astype(np.int32)
-        return (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
-
-    def image(self, rgb):
-        """``rgb`` (H, W, 3) uint8 as a palette ("P") image."""
-        from PIL import Image
-
-        keys = self._keys(rgb)
-        index = self.table[keys]
-        new = np.unique(keys[index < 0])
-        if len(new):
-            c = np.stack([new >> 16, (new >> 8) & 255, new & 255], axis=1).astype(np.int64)
-            d = ((c[:, None, :] - self.colours[None, :, :]) ** 2).sum(axis=2)
-            self.table[new] = np.argmin(d, axis=1)
-            index = self.table[keys]
-        im = Image.fromarray(index.astype(np.uint8).reshape(rgb.shape[:2]), "P")
-        im.putpalette(self.flat)
-        return im
