@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from .._jit import jit, prange, twin
-from .collisions import collide_one
+from .collisions import collide_one, corner
 
 
 #: Elements per block of ``combine``: a block of y0, out and the stage rows
@@ -181,11 +181,10 @@ def _hermite(d0, s0, d1, s1, th):
             + d1 * (3 * t2 - 2 * t3) + s1 * (t3 - t2))
 
 
-@jit
-def _hermite_slope(d0, s0, d1, s1, th):
-    t2 = th * th
-    return (d0 * (6 * t2 - 6 * th) + s0 * (3 * t2 - 4 * th + 1)
-            + d1 * (6 * th - 6 * t2) + s1 * (3 * t2 - 2 * th))
+# The velocity at the impact is interpolated linearly between the step's end
+# velocities (the slope of this cubic under constant acceleration, exactly),
+# not as the cubic's slope: that divides position differences by h and lost
+# up to eps |x| / h of the speed, which added energy in wedges.
 
 
 @jit
@@ -268,7 +267,7 @@ def _one_impact(a, b, pp, pn, kr, mu, p, th, h, v_rest, tol):
     xc = np.empty(6)
     for c in range(3):
         xc[c] = _hermite(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th)
-        xc[3 + c] = _hermite_slope(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th) / h
+        xc[3 + c] = a[3 + c] + th * (b[3 + c] - a[3 + c])
     x, y, z, vx, vy, vz = collide_one(
         xc[0], xc[1], xc[2], xc[3], xc[4], xc[5],
         np.float64(pp[p, 0]), np.float64(pp[p, 1]), np.float64(pp[p, 2]),
@@ -340,7 +339,7 @@ def contact_cut(y0, y1, a0, a1, inv_mass, pp, pn, kr, mu, h, rtol, atol):
                 if th == 0.0:
                     vc = abs(vn0)
                 else:
-                    vc = abs(_hermite_slope(d0, vn0 * h, d1, vn1 * h, th)) / h
+                    vc = abs(vn0 + th * (vn1 - vn0))
                 cut = th * h + (0.5 * tol / vc if vc > 0 else np.inf)
                 if cut < best:
                     best = cut
@@ -390,6 +389,7 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
         if inv_mass[i] == 0:
             continue
         _load(y0, i, a)
+        hit = False
         for p in range(pp.shape[0]):
             for c in range(3):
                 b[c] = np.float64(xs[c, i])
@@ -398,7 +398,12 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
             nx, ny, nz = np.float64(pn[p, 0]), np.float64(pn[p, 1]), np.float64(pn[p, 2])
             tol, d0, vn0, d1, vn1, v_rest, resting = _contact_scales(
                 a, b, nx, ny, nz, px, py, pz, h, rtol, atol)
-            if resting or not d1 <= 0:
+            if resting or not d1 <= 0 or hit:
+                # After an impact at another plane within this step the
+                # step's end state is no longer the ODE's, so neither its
+                # interpolant nor its mean acceleration may be used (that
+                # gained energy in wedges): a plain collision, which never
+                # adds speed.
                 buf[0] = np.inf if resting else v_rest
                 buf[1] = 0.5 * h if resting else 0.0
                 x, y, z, vx, vy, vz = collide_one(
@@ -409,7 +414,7 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
                 th = _crossing(d0, vn0 * h, d1, vn1 * h)
                 for c in range(3):
                     xc[c] = _hermite(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th)
-                    xc[3 + c] = _hermite_slope(a[c], a[3 + c] * h, b[c], b[3 + c] * h, th) / h
+                    xc[3 + c] = a[3 + c] + th * (b[3 + c] - a[3 + c])
                 buf[0] = v_rest
                 buf[1] = 0.0
                 for c in range(6):
@@ -430,6 +435,7 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
                 vz = vz + az * rest
                 buf[0] = np.inf
                 buf[1] = 0.5 * rest
+                hit = True
                 x, y, z, vx, vy, vz = collide_one(
                     x, y, z, vx, vy, vz,
                     pp[p, 0], pp[p, 1], pp[p, 2], pn[p, 0], pn[p, 1], pn[p, 2],
@@ -440,3 +446,8 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
             vs[0, i] = vx
             vs[1, i] = vy
             vs[2, i] = vz
+        if pp.shape[0] > 1:
+            # Where planes meet (wedges, box corners), the in-order pass can
+            # leave a particle behind an earlier plane: the same projection
+            # as every other path (collisions.corner).
+            corner(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], i, pp, pn)
