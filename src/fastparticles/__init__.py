@@ -11,13 +11,14 @@ from .forces import Drag, ForceField, Gravity, Springs
 from .integrators import names as methods
 from .planes import Plane
 from .scene import Scene
-from .trajectory import Energy, Trajectory
+from .scenefile import LoadedScene, load_scene
 from .threads import get_threads, set_threads
+from .trajectory import Energy, Trajectory, load_trajectory, trajectory_energies
 from .tracers import Tracers
 
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
            "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods",
-           "builders", "__version__"]
-__all__ += ["set_threads", "get_threads"]
+           "builders", "load_scene", "LoadedScene", "load_trajectory", "trajectory_energies",
+           "set_threads", "get_threads", "__version__"]

@@ -34,6 +34,7 @@ import numpy as np
 from . import files  # noqa: F401 - scenefile.files: the referenced-file reader
 from .build import build
 from .kinds import KINDS, block_size, particle_block
+from .loaded import LoadedScene, load_scene
 # The schema tables are re-exported for tests that walk every key.
 from .schema import (BLOCKS, COMMON, MAX_STEPS, SECTIONS, TOP, RunSettings, SceneFileError,
                      SceneSpec, check_table, defaults, run_settings)
@@ -41,7 +42,7 @@ from .sizes import FALLBACK_MEMORY, memory_limit, memory_needed, size_text
 
 __all__ = ["SceneFileError", "SceneSpec", "RunSettings", "load", "loads", "build", "check",
            "memory_needed", "memory_limit", "MAX_STEPS", "MAX_FILE_BYTES", "FALLBACK_MEMORY",
-           "KINDS"]
+           "KINDS", "LoadedScene", "load_scene"]
 
 #: Largest scene file read [bytes]: a path to /dev/zero or a huge file is
 #: refused instead of filling the memory.
