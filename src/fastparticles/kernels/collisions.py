@@ -1,79 +1,18 @@
 """Point-plane collision detection and response."""
 
-import math
-
-import numpy as np
-
 from .._jit import jit, prange, twin
-
-
-@jit
-def collide_one(x, y, z, vx, vy, vz, px, py, pz, nx, ny, nz, kr, mu, v_rest, drift):
-    """One particle against one plane; returns the new (x, y, z, vx, vy, vz).
-
-    Contact when ``d = N.(x - P) <= 0``; a particle below the plane is put
-    back on it.  When also ``vn = N.v < 0`` the normal velocity becomes
-    ``-kr vn`` (or 0 when ``|vn| < v_rest``, resting contact, so a particle at
-    rest does not buzz) and Coulomb friction shortens the tangential velocity
-    by ``mu`` times the normal impulse, never reversing it.  No float
-    literals enter the arithmetic, so float32 stays float32.
-
-    ``drift`` [s] is how much of this step's velocity change the method has
-    already put into the position (0 for forward Euler, ``dt`` for
-    symplectic and implicit Euler, ``dt/2`` for Verlet and the Runge-Kutta
-    methods): the tangential velocity that friction takes away is taken out
-    of the position too, ``x += drift (vt' - vt)``, so a particle held by
-    friction on a slope does not creep down it.
-    """
-    d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
-    if d > 0:
-        return x, y, z, vx, vy, vz
-    if d < 0:
-        x = x - d * nx
-        y = y - d * ny
-        z = z - d * nz
-    vn = nx * vx + ny * vy + nz * vz
-    if vn < 0:
-        tx = vx - vn * nx
-        ty = vy - vn * ny
-        tz = vz - vn * nz
-        if -vn < v_rest:
-            vn_new = vn - vn
-            impulse = -vn
-        else:
-            vn_new = -kr * vn
-            impulse = vn_new - vn
-        if mu > 0:
-            # math.sqrt is the llvm.sqrt intrinsic: vectorisable (``** 0.5`` is a
-            # libm pow call that blocks vectorisation of the fused kernels).
-            vt = math.sqrt(tx * tx + ty * ty + tz * tz)
-            cut = mu * impulse
-            if cut >= vt:
-                s = vt - vt
-            else:
-                s = (vt - cut) / vt
-            ux = tx * s
-            uy = ty * s
-            uz = tz * s
-            x = x + drift * (ux - tx)
-            y = y + drift * (uy - ty)
-            z = z + drift * (uz - tz)
-            tx = ux
-            ty = uy
-            tz = uz
-        vx = tx + vn_new * nx
-        vy = ty + vn_new * ny
-        vz = tz + vn_new * nz
-    return x, y, z, vx, vy, vz
+# collide_one, the response to one plane, is one of the shared lanes; it is
+# named here too, as collisions.collide_one.
+from ._lanes import collide_one, corner_test, corner_tolerances, dist2, dot3, plane
+from ._lanes import plane_distance
 
 
 @jit
 def collide_all(x, y, z, vx, vy, vz, pp, pn, kr, mu, v_rest, drift):
     """One particle against every plane, in order."""
     for p in range(pp.shape[0]):
-        x, y, z, vx, vy, vz = collide_one(x, y, z, vx, vy, vz,
-                                          pp[p, 0], pp[p, 1], pp[p, 2],
-                                          pn[p, 0], pn[p, 1], pn[p, 2],
+        px, py, pz, nx, ny, nz = plane(pp, pn, p)
+        x, y, z, vx, vy, vz = collide_one(x, y, z, vx, vy, vz, px, py, pz, nx, ny, nz,
                                           kr[p], mu[p], v_rest, drift)
     return x, y, z, vx, vy, vz
 
@@ -94,14 +33,14 @@ def _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm):
                 continue
             # Relative to |q| too: a velocity projected to (about) 0 keeps
             # rounding errors of the size of |q| eps, not of |y| eps.
-            if nx * yx + ny * yy + nz * yz < -slack * (ym + qm):
+            if dot3(nx, ny, nz, yx, yy, yz) < -slack * (ym + qm):
                 return False
         else:
             px = pp[j, 0]
             py = pp[j, 1]
             pz = pp[j, 2]
             tol = slack * (ym + abs(px) + abs(py) + abs(pz))
-            if nx * (yx - px) + ny * (yy - py) + nz * (yz - pz) < -tol:
+            if plane_distance(yx, yy, yz, px, py, pz, nx, ny, nz) < -tol:
                 return False
     return True
 
@@ -111,8 +50,8 @@ def _in_set(j, pp, pn, homog, ax, ay, az, tol_a):
     """Whether constraint j belongs to the set (see ``_feasible``)."""
     if not homog:
         return True
-    da = pn[j, 0] * (ax - pp[j, 0]) + pn[j, 1] * (ay - pp[j, 1]) + pn[j, 2] * (az - pp[j, 2])
-    return da <= tol_a
+    px, py, pz, nx, ny, nz = plane(pp, pn, j)
+    return plane_distance(ax, ay, az, px, py, pz, nx, ny, nz) <= tol_a
 
 
 @jit
@@ -120,13 +59,13 @@ def _rhs(j, pp, pn, homog, zero):
     """Constraint j as ``N.y >= rhs``."""
     if homog:
         return zero
-    return pn[j, 0] * pp[j, 0] + pn[j, 1] * pp[j, 1] + pn[j, 2] * pp[j, 2]
+    return dot3(pn[j, 0], pn[j, 1], pn[j, 2], pp[j, 0], pp[j, 1], pp[j, 2])
 
 
 @jit
 def _proj1(qx, qy, qz, ax, ay, az, ba):
     """q projected onto the plane ``a.y = ba``."""
-    ra = ax * qx + ay * qy + az * qz - ba
+    ra = dot3(ax, ay, az, qx, qy, qz) - ba
     return qx - ra * ax, qy - ra * ay, qz - ra * az
 
 
@@ -134,9 +73,9 @@ def _proj1(qx, qy, qz, ax, ay, az, ba):
 def _proj2(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, det):
     """q projected onto the line ``a.y = ba, b.y = bb`` (unit a, b;
     ``det = 1 - (a.b)^2 > 0``)."""
-    c = ax * bx + ay * by + az * bz
-    ra = ax * qx + ay * qy + az * qz - ba
-    rb = bx * qx + by * qy + bz * qz - bb
+    c = dot3(ax, ay, az, bx, by, bz)
+    ra = dot3(ax, ay, az, qx, qy, qz) - ba
+    rb = dot3(bx, by, bz, qx, qy, qz) - bb
     la = (ra - c * rb) / det
     lb = (rb - c * ra) / det
     return qx - la * ax - lb * bx, qy - la * ay - lb * by, qz - la * az - lb * bz
@@ -146,9 +85,9 @@ def _proj2(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, det):
 def _proj3(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, ex, ey, ez, be, det3):
     """The point ``a.y = ba, b.y = bb, e.y = be`` as ``q - N^-1 (N q - rhs)``
     (Cramer's rule, the normals as the rows of N, ``det3 = det N != 0``)."""
-    ra = ax * qx + ay * qy + az * qz - ba
-    rb = bx * qx + by * qy + bz * qz - bb
-    re = ex * qx + ey * qy + ez * qz - be
+    ra = dot3(ax, ay, az, qx, qy, qz) - ba
+    rb = dot3(bx, by, bz, qx, qy, qz) - bb
+    re = dot3(ex, ey, ez, qx, qy, qz) - be
     cx = by * ez - bz * ey  # b x e
     cy = bz * ex - bx * ez
     cz = bx * ey - by * ex
@@ -161,6 +100,19 @@ def _proj3(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, ex, ey, ez, be, det3):
     return (qx - (ra * cx + rb * dx + re * fx) / det3,
             qy - (ra * cy + rb * dy + re * fy) / det3,
             qz - (ra * cz + rb * dz + re * fz) / det3)
+
+
+@jit
+def _better(found, best, bx, by, bz, yx, yy, yz, qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a,
+            slack, qm):
+    """The candidate y of ``_nearest`` when it is feasible and nearer to q
+    than the best so far (``found, best, b``), else the best so far:
+    ``(found, best, bx, by, bz)``."""
+    dist = dist2(yx, yy, yz, qx, qy, qz)
+    if ((not found or dist < best)
+            and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm)):
+        return True, dist, yx, yy, yz
+    return found, best, bx, by, bz
 
 
 @jit
@@ -199,10 +151,8 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
         ba = _rhs(a, pp, pn, homog, zero)
         yx, yy, yz = _proj1(qx, qy, qz, ax_, ay_, az_, ba)
         yx, yy, yz = _proj1(yx, yy, yz, ax_, ay_, az_, ba)
-        dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
-        if ((not found or dist < best)
-                and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack, qm)):
-            found, best, bx, by, bz = True, dist, yx, yy, yz
+        found, best, bx, by, bz = _better(found, best, bx, by, bz, yx, yy, yz, qx, qy, qz,
+                                          pp, pn, homog, ax, ay, az, tol_a, slack, qm)
         for b in range(a + 1, P):
             if not _in_set(b, pp, pn, homog, ax, ay, az, tol_a):
                 continue
@@ -215,11 +165,9 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
             if det > slack:  # else (anti)parallel: no line
                 yx, yy, yz = _proj2(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
                 yx, yy, yz = _proj2(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
-                dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
-                if ((not found or dist < best)
-                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack,
-                                      qm)):
-                    found, best, bx, by, bz = True, dist, yx, yy, yz
+                found, best, bx, by, bz = _better(found, best, bx, by, bz, yx, yy, yz,
+                                                  qx, qy, qz, pp, pn, homog, ax, ay, az,
+                                                  tol_a, slack, qm)
             for e in range(b + 1, P):
                 if not _in_set(e, pp, pn, homog, ax, ay, az, tol_a):
                     continue
@@ -235,11 +183,9 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
                                     ex_, ey_, ez_, be, det3)
                 yx, yy, yz = _proj3(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
                                     ex_, ey_, ez_, be, det3)
-                dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
-                if ((not found or dist < best)
-                        and _feasible(yx, yy, yz, pp, pn, homog, ax, ay, az, tol_a, slack,
-                                      qm)):
-                    found, best, bx, by, bz = True, dist, yx, yy, yz
+                found, best, bx, by, bz = _better(found, best, bx, by, bz, yx, yy, yz,
+                                                  qx, qy, qz, pp, pn, homog, ax, ay, az,
+                                                  tol_a, slack, qm)
     return found, bx, by, bz
 
 
@@ -269,10 +215,7 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
     in-order pass put it: finite, on the last plane's side.  NaN is left
     alone (the guard reports it).  Arithmetic in the dtype.
     """
-    eps = np.finfo(X.dtype).eps
-    two = eps / eps + eps / eps
-    four = two * two
-    slack = four * four * eps
+    eps, four, slack = corner_tolerances(X)
     qx = X[i]
     qy = Y[i]
     qz = Z[i]
@@ -286,20 +229,15 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
     touching = 0
     pm = eps - eps
     for j in range(pp.shape[0]):
-        px = pp[j, 0]
-        py = pp[j, 1]
-        pz = pp[j, 2]
-        nx = pn[j, 0]
-        ny = pn[j, 1]
-        nz = pn[j, 2]
+        px, py, pz, nx, ny, nz = plane(pp, pn, j)
         pj = abs(px) + abs(py) + abs(pz)
         pm = max(pm, pj)
-        # The same tests, operation for operation, as kernels.fused._behind.
-        d = nx * (qx - px) + ny * (qy - py) + nz * (qz - pz)
-        behind |= d < -slack * (qm + pj)
-        touch = d <= four * slack * (qm + pj)
+        # The same tests as kernels.fused._behind (one spelling: _lanes).
+        b, touch, inw = corner_test(qx, qy, qz, qm, ux, uy, uz, um, px, py, pz, nx, ny, nz, pj,
+                                    four, slack)
+        behind |= b
         touching += touch
-        inward |= touch & (nx * ux + ny * uy + nz * uz < -slack * um)
+        inward |= inw
     # Behind a plane; or on two or more planes and moving into one of them
     # (one plane's response sent the velocity into another).
     if not (behind or (touching > 1 and inward)):

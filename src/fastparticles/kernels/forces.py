@@ -1,10 +1,7 @@
 """The notes' derivative loop: clear forces, add each force, gather f/m."""
 
-import math
-
-import numpy as np
-
 from .._jit import prange, twin
+from ._lanes import csr_gather, drag_lane, gravity_drag, norm3, scale3, spring_pull, weight
 
 
 @twin
@@ -20,19 +17,18 @@ def clear(f):
 def gravity(mass, gx, gy, gz, f):
     """``f += m g``; mass (N,) [kg], g components [m/s^2], f (3, N) [N]."""
     for i in prange(f.shape[1]):
-        m = mass[i]
-        f[0, i] += m * gx
-        f[1, i] += m * gy
-        f[2, i] += m * gz
+        wx, wy, wz = weight(mass[i], gx, gy, gz)
+        f[0, i] += wx
+        f[1, i] += wy
+        f[2, i] += wz
 
 
 @twin
 def drag(vs, k, f):
     """``f -= k v``; vs (3, N) [m/s], k [kg/s], f (3, N) [N]."""
     for i in prange(f.shape[1]):
-        f[0, i] -= k * vs[0, i]
-        f[1, i] -= k * vs[1, i]
-        f[2, i] -= k * vs[2, i]
+        f[0, i], f[1, i], f[2, i] = drag_lane(f[0, i], f[1, i], f[2, i], k, True,
+                                              vs[0, i], vs[1, i], vs[2, i])
 
 
 @twin
@@ -49,19 +45,12 @@ def spring_forces(xs, vs, a, b, ks, kd, rest, fs):
         lx = xs[0, i] - xs[0, j]
         ly = xs[1, i] - xs[1, j]
         lz = xs[2, i] - xs[2, j]
-        # The same operations as derivative_springs, so the same bits:
-        # math.sqrt (llvm.sqrt, not a libm pow) and one division.
-        length = math.sqrt(lx * lx + ly * ly + lz * lz)
+        # The same lanes as derivative_springs, so the same bits.
+        length = norm3(lx, ly, lz)
         if length > 0:
-            dvx = vs[0, i] - vs[0, j]
-            dvy = vs[1, i] - vs[1, j]
-            dvz = vs[2, i] - vs[2, j]
-            inv = np.reciprocal(length)  # 1 / L in the dtype (a literal 1 would promote float32)
-            mag = ks[s] * (length - rest[s]) + kd[s] * (dvx * lx + dvy * ly + dvz * lz) * inv
-            c = -mag * inv
-            fs[0, s] = c * lx
-            fs[1, s] = c * ly
-            fs[2, s] = c * lz
+            fs[0, s], fs[1, s], fs[2, s] = spring_pull(
+                lx, ly, lz, vs[0, i] - vs[0, j], vs[1, i] - vs[1, j], vs[2, i] - vs[2, j],
+                length, ks[s], kd[s], rest[s])
         else:
             fs[0, s] = 0
             fs[1, s] = 0
@@ -76,18 +65,8 @@ def spring_gather(fs, ptr, spring, sign, f):
     fixed order, so the sums have the same bits for any thread count.
     """
     for i in prange(f.shape[1]):
-        sx = f[0, i]
-        sy = f[1, i]
-        sz = f[2, i]
-        for k in range(ptr[i], ptr[i + 1]):
-            s = spring[k]
-            c = sign[k]
-            sx += c * fs[0, s]
-            sy += c * fs[1, s]
-            sz += c * fs[2, s]
-        f[0, i] = sx
-        f[1, i] = sy
-        f[2, i] = sz
+        f[0, i], f[1, i], f[2, i] = csr_gather(f[0, i], f[1, i], f[2, i], i, ptr, spring, sign,
+                                               fs)
 
 
 @twin(cache=False)
@@ -104,10 +83,7 @@ def field(xs, vs, t, fn, f):
 def accel(f, inv_mass, a):
     """Gather ``a = f / m`` as ``f * inv_mass`` (pinned: inv_mass = 0)."""
     for i in prange(f.shape[1]):
-        w = inv_mass[i]
-        a[0, i] = f[0, i] * w
-        a[1, i] = f[1, i] * w
-        a[2, i] = f[2, i] * w
+        a[0, i], a[1, i], a[2, i] = scale3(f[0, i], f[1, i], f[2, i], inv_mass[i])
 
 
 @twin(parallel_min=2_000)  # bench.threshold: parallel wins from 1e3 (2x at 5e3)
@@ -150,44 +126,27 @@ def derivative_springs(xs, vs, mass, inv_mass, gx, gy, gz, k, drag, ptr, other, 
         Out: forces [N] and accelerations [m/s^2].
     """
     for i in prange(f.shape[1]):
-        m = mass[i]
         xi = xs[0, i]
         yi = xs[1, i]
         zi = xs[2, i]
         vxi = vs[0, i]
         vyi = vs[1, i]
         vzi = vs[2, i]
-        sx = m * gx
-        sy = m * gy
-        sz = m * gz
-        if drag:
-            sx = sx - k * vxi
-            sy = sy - k * vyi
-            sz = sz - k * vzi
+        sx, sy, sz = gravity_drag(mass[i], gx, gy, gz, k, drag, vxi, vyi, vzi)
         for c in range(ptr[i], ptr[i + 1]):
             j = other[c]
             lx = xi - xs[0, j]
             ly = yi - xs[1, j]
             lz = zi - xs[2, j]
-            length = math.sqrt(lx * lx + ly * ly + lz * lz)
-            if length > 0:
+            length = norm3(lx, ly, lz)
+            if length > 0:  # a zero-length spring has no force (and adds no -0)
                 q = cls[c]
-                dvx = vxi - vs[0, j]
-                dvy = vyi - vs[1, j]
-                dvz = vzi - vs[2, j]
-                # One division per spring end (the kernel is bound by
-                # divisions and square roots: gathers do not vectorise).
-                inv = np.reciprocal(length)  # 1 / L in the dtype (a literal 1 would promote float32)
-                mag = ks_t[q] * (length - rest[c]) + kd_t[q] * (dvx * lx + dvy * ly + dvz * lz) * inv
-                cc = -mag * inv
-                sx += cc * lx
-                sy += cc * ly
-                sz += cc * lz
+                px, py, pz = spring_pull(lx, ly, lz, vxi - vs[0, j], vyi - vs[1, j],
+                                         vzi - vs[2, j], length, ks_t[q], kd_t[q], rest[c])
+                sx += px
+                sy += py
+                sz += pz
         f[0, i] = sx
         f[1, i] = sy
         f[2, i] = sz
-        w = inv_mass[i]
-        a[0, i] = sx * w
-        a[1, i] = sy * w
-        a[2, i] = sz * w
-
+        a[0, i], a[1, i], a[2, i] = scale3(sx, sy, sz, inv_mass[i])

@@ -18,10 +18,10 @@ The arithmetic is the generic path's, operation for operation (gravity
 values equal those of the step-by-step path (``tests/test_fused.py``).
 """
 
-import numpy as np
-
 from .._jit import jit, prange, twin
-from .collisions import collide_one, corner
+from ._lanes import (collide_one, corner_test, corner_tolerances, drag_lane, gravity_drag,
+                     plane, plane_distance, scale3, weight)
+from .collisions import corner
 
 #: Particles per cache block: 8 rows of 512 float64 values are 32 KiB.
 BLOCK = 512
@@ -80,9 +80,7 @@ def _run_uniform(X, Y, Z, VX, VY, VZ, W, m, w, gx, gy, gz, k, pp, pn, kr, mu, v_
     n = X.shape[0]
     test = pp.shape[0] > 0
     # The generic path clears f to 0 and adds m g: 0 + m g == m g.
-    fgx = m * gx
-    fgy = m * gy
-    fgz = m * gz
+    fgx, fgy, fgz = weight(m, gx, gy, gz)
     for _ in range(n_steps):
         miss = 0
         # range(0, n) over block views: with range(lo, hi) LLVM cannot prove
@@ -92,22 +90,14 @@ def _run_uniform(X, Y, Z, VX, VY, VZ, W, m, w, gx, gy, gz, k, pp, pn, kr, mu, v_
             vx = VX[i]
             vy = VY[i]
             vz = VZ[i]
-            fx = fgx
-            fy = fgy
-            fz = fgz
-            if drag:
-                fx = fx - k * vx
-                fy = fy - k * vy
-                fz = fz - k * vz
-            ax = fx * w
-            ay = fy * w
-            az = fz * w
+            fx, fy, fz = drag_lane(fgx, fgy, fgz, k, drag, vx, vy, vz)
+            ax, ay, az = scale3(fx, fy, fz, w)
             x, y, z, vx, vy, vz = _euler_lane(X, Y, Z, VX, VY, VZ, i, vx, vy, vz, ax, ay, az,
                                               dt, symplectic)
             if test:
                 # Contact unless d > 0, exactly as collide_one decides (a NaN
                 # d counts as contact there, so it does here).
-                d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+                d = plane_distance(x, y, z, px, py, pz, nx, ny, nz)
                 miss += d > 0
         hits = n - miss if test else 0
         if hits or pp.shape[0] > 1:  # no call at all for a block in free flight
@@ -124,24 +114,15 @@ def _run_general(X, Y, Z, VX, VY, VZ, M, W, gx, gy, gz, k, pp, pn, kr, mu, v_res
         miss = 0
         for i in range(n):
             w = W[i]
-            m = M[i]
             vx = VX[i]
             vy = VY[i]
             vz = VZ[i]
-            fx = m * gx
-            fy = m * gy
-            fz = m * gz
-            if drag:
-                fx = fx - k * vx
-                fy = fy - k * vy
-                fz = fz - k * vz
-            ax = fx * w
-            ay = fy * w
-            az = fz * w
+            fx, fy, fz = gravity_drag(M[i], gx, gy, gz, k, drag, vx, vy, vz)
+            ax, ay, az = scale3(fx, fy, fz, w)
             x, y, z, vx, vy, vz = _euler_lane(X, Y, Z, VX, VY, VZ, i, vx, vy, vz, ax, ay, az,
                                               dt, symplectic)
             if test:
-                d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+                d = plane_distance(x, y, z, px, py, pz, nx, ny, nz)
                 miss += (d > 0) | (w == 0)  # pinned particles never collide
         hits = n - miss if test else 0
         if hits or pp.shape[0] > 1:  # no call at all for a block in free flight
@@ -154,7 +135,7 @@ def _touching(X, Y, Z, inv_mass, px, py, pz, nx, ny, nz):
     not ``d > 0``, as ``collide_one`` decides (NaN included)."""
     miss = 0
     for i in range(X.shape[0]):
-        d = nx * (X[i] - px) + ny * (Y[i] - py) + nz * (Z[i] - pz)
+        d = plane_distance(X[i], Y[i], Z[i], px, py, pz, nx, ny, nz)
         miss += (d > 0) | (inv_mass[i] == 0)
     return X.shape[0] - miss
 
@@ -173,6 +154,25 @@ def _collide_block(X, Y, Z, VX, VY, VZ, inv_mass, px, py, pz, nx, ny, nz, kr, mu
             VX[i] = vx
             VY[i] = vy
             VZ[i] = vz
+
+
+@jit
+def _first_plane(pp, pn, dt, symplectic):
+    """``(drift, P0, N0)``: the drift of ``collide_one`` for the method
+    (``dt`` for symplectic Euler, else 0) and the first plane, whose
+    contact test runs inside the integration loop (zeros when none)."""
+    zero = dt - dt
+    drift = dt if symplectic else zero
+    p0x = p0y = p0z = n0x = n0y = n0z = zero
+    if pp.shape[0] > 0:
+        p0x, p0y, p0z, n0x, n0y, n0z = plane(pp, pn, 0)
+    return drift, p0x, p0y, p0z, n0x, n0y, n0z
+
+
+@jit
+def _slices(X, Y, Z, VX, VY, VZ, lo, hi):
+    """The block ``lo:hi`` of the six rows (views)."""
+    return X[lo:hi], Y[lo:hi], Z[lo:hi], VX[lo:hi], VY[lo:hi], VZ[lo:hi]
 
 
 @twin(parallel_min=50_000)  # bench.threshold: serial is as fast up to 2e4 (L1/L2-bound)
@@ -206,28 +206,12 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
         exactly as the generic path computes none).
     """
     n = X.shape[0]
-    n_planes = pp.shape[0]
     blocks = (n + BLOCK - 1) // BLOCK
-    # The first plane's contact test runs inside the integration loop.
-    zero = dt - dt
-    drift = dt if symplectic else zero  # see collisions.collide_one
-    p0x = p0y = p0z = n0x = n0y = n0z = zero
-    if n_planes > 0:
-        p0x = pp[0, 0]
-        p0y = pp[0, 1]
-        p0z = pp[0, 2]
-        n0x = pn[0, 0]
-        n0y = pn[0, 1]
-        n0z = pn[0, 2]
+    drift, p0x, p0y, p0z, n0x, n0y, n0z = _first_plane(pp, pn, dt, symplectic)
     for b in prange(blocks):
         lo = b * BLOCK
         hi = min(lo + BLOCK, n)
-        x = X[lo:hi]
-        y = Y[lo:hi]
-        z = Z[lo:hi]
-        vx = VX[lo:hi]
-        vy = VY[lo:hi]
-        vz = VZ[lo:hi]
+        x, y, z, vx, vy, vz = _slices(X, Y, Z, VX, VY, VZ, lo, hi)
         m = mass[lo:hi]
         w = inv_mass[lo:hi]
         if _uniform(m) and _uniform(w) and w[0] != 0:
@@ -244,12 +228,7 @@ def _planes_block(x, y, z, vx, vy, vz, w, pp, pn, kr, mu, v_rest, drift, hits0):
     """Every plane, in order, against one block; ``hits0`` is the first
     plane's contact count, already taken by the integration loop."""
     for p in range(pp.shape[0]):
-        px = pp[p, 0]
-        py = pp[p, 1]
-        pz = pp[p, 2]
-        nx = pn[p, 0]
-        ny = pn[p, 1]
-        nz = pn[p, 2]
+        px, py, pz, nx, ny, nz = plane(pp, pn, p)
         hits = hits0
         if p > 0:
             hits = _touching(x, y, z, w, px, py, pz, nx, ny, nz)
@@ -271,18 +250,10 @@ def _behind(X, Y, Z, VX, VY, VZ, inv_mass, pp, pn):
     into it (a superset of corner's tests, operation for operation), as
     vectorised loops (one per plane), so a block with no particle in a
     corner costs a few contact tests."""
-    eps = np.finfo(X.dtype).eps
-    two = eps / eps + eps / eps
-    four = two * two
-    slack = four * four * eps
+    _, four, slack = corner_tolerances(X)
     count = 0
     for p in range(pp.shape[0]):
-        px = pp[p, 0]
-        py = pp[p, 1]
-        pz = pp[p, 2]
-        nx = pn[p, 0]
-        ny = pn[p, 1]
-        nz = pn[p, 2]
+        px, py, pz, nx, ny, nz = plane(pp, pn, p)
         pm = abs(px) + abs(py) + abs(pz)
         for i in range(X.shape[0]):
             qx = X[i]
@@ -293,10 +264,9 @@ def _behind(X, Y, Z, VX, VY, VZ, inv_mass, pp, pn):
             uz = VZ[i]
             qm = abs(qx) + abs(qy) + abs(qz)
             um = abs(ux) + abs(uy) + abs(uz)
-            d = nx * (qx - px) + ny * (qy - py) + nz * (qz - pz)
-            touch = d <= four * slack * (qm + pm)
-            inward = touch & (nx * ux + ny * uy + nz * uz < -slack * um)
-            count += ((d < -slack * (qm + pm)) | inward) & (inv_mass[i] != 0)
+            behind, _, inward = corner_test(qx, qy, qz, qm, ux, uy, uz, um, px, py, pz,
+                                            nx, ny, nz, pm, four, slack)
+            count += (behind | inward) & (inv_mass[i] != 0)
     return count > 0
 
 
@@ -311,7 +281,7 @@ def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
         x, y, z, _, _, _ = _euler_lane(X, Y, Z, VX, VY, VZ, i, VX[i], VY[i], VZ[i],
                                        AX[i], AY[i], AZ[i], dt, symplectic)
         if test:
-            d = nx * (x - px) + ny * (y - py) + nz * (z - pz)
+            d = plane_distance(x, y, z, px, py, pz, nx, ny, nz)
             miss += (d > 0) | (inv_mass[i] == 0)
     return X.shape[0] - miss if test else 0
 
@@ -328,25 +298,11 @@ def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, pp, pn, kr, mu, v
     n = X.shape[0]
     n_planes = pp.shape[0]
     blocks = (n + BLOCK - 1) // BLOCK
-    zero = dt - dt
-    drift = dt if symplectic else zero  # see collisions.collide_one
-    p0x = p0y = p0z = n0x = n0y = n0z = zero
-    if n_planes > 0:
-        p0x = pp[0, 0]
-        p0y = pp[0, 1]
-        p0z = pp[0, 2]
-        n0x = pn[0, 0]
-        n0y = pn[0, 1]
-        n0z = pn[0, 2]
+    drift, p0x, p0y, p0z, n0x, n0y, n0z = _first_plane(pp, pn, dt, symplectic)
     for b in prange(blocks):
         lo = b * BLOCK
         hi = min(lo + BLOCK, n)
-        x = X[lo:hi]
-        y = Y[lo:hi]
-        z = Z[lo:hi]
-        vx = VX[lo:hi]
-        vy = VY[lo:hi]
-        vz = VZ[lo:hi]
+        x, y, z, vx, vy, vz = _slices(X, Y, Z, VX, VY, VZ, lo, hi)
         w = inv_mass[lo:hi]
         hits = _update(x, y, z, vx, vy, vz, AX[lo:hi], AY[lo:hi], AZ[lo:hi], w, dt, symplectic,
                        n_planes > 0, p0x, p0y, p0z, n0x, n0y, n0z)

@@ -19,9 +19,8 @@ Pinned particles (``inv_mass = 0``) are filtered out of the residual and the
 search direction (the paper's modified PCG), so their ``dv`` stays 0.
 """
 
-import numpy as np
-
-from .._jit import prange, twin
+from .._jit import jit, prange, twin
+from ._lanes import csr_gather, dot3, dot_f64
 
 
 @twin
@@ -48,6 +47,107 @@ def spring_frames(xs, a, b, rest, u, c):
             c[s] = 0
 
 
+@jit
+def _spring_coefs(s, ks, kd, c, h, h2):
+    """Spring s's ``beta = h^2 ks c`` and ``gamma = h^2 ks (1 - c) + h kd``
+    (``C_s = beta I + gamma u u^T``)."""
+    beta = h2 * ks[s] * c[s]
+    gamma = h2 * (ks[s] - ks[s] * c[s]) + h * kd[s]
+    return beta, gamma
+
+
+@jit
+def _diff(p, s, a, b):
+    """``p[:, a_s] - p[:, b_s]``: spring s's difference of a (3, N) field."""
+    i = a[s]
+    j = b[s]
+    return p[0, i] - p[0, j], p[1, i] - p[1, j], p[2, i] - p[2, j]
+
+
+@jit
+def _rhs_spring(s, v0, a, b, ks, u, c, w):
+    """``w_s = -df_a/dx_a (v_a - v_b)`` for the right-hand side."""
+    dx, dy, dz = _diff(v0, s, a, b)
+    kc = ks[s] * c[s]
+    kt = ks[s] - kc
+    ud = dot3(u[0, s], u[1, s], u[2, s], dx, dy, dz)
+    w[0, s] = kc * dx + kt * ud * u[0, s]
+    w[1, s] = kc * dy + kt * ud * u[1, s]
+    w[2, s] = kc * dz + kt * ud * u[2, s]
+
+
+@jit
+def _matvec_spring(s, p, a, b, ks, kd, u, c, h, h2, w):
+    """``w_s = C_s (p_a - p_b)``: spring s's part of ``A p``."""
+    dx, dy, dz = _diff(p, s, a, b)
+    beta, gamma = _spring_coefs(s, ks, kd, c, h, h2)
+    ud = gamma * dot3(u[0, s], u[1, s], u[2, s], dx, dy, dz)
+    w[0, s] = beta * dx + ud * u[0, s]
+    w[1, s] = beta * dy + ud * u[1, s]
+    w[2, s] = beta * dz + ud * u[2, s]
+
+
+@jit
+def _jacobi_diag(i, diag0, ptr, spring, ks, kd, u, c, h, h2):
+    """The diagonal of A at particle i, per axis: ``diag0 + sum_s beta +
+    gamma u_d^2`` over i's springs, in CSR order."""
+    d0 = diag0
+    d1 = diag0
+    d2 = diag0
+    for k in range(ptr[i], ptr[i + 1]):
+        s = spring[k]
+        beta, gamma = _spring_coefs(s, ks, kd, c, h, h2)
+        d0 += beta + gamma * u[0, s] * u[0, s]
+        d1 += beta + gamma * u[1, s] * u[1, s]
+        d2 += beta + gamma * u[2, s] * u[2, s]
+    return d0, d1, d2
+
+
+@jit
+def _start(i, mass, inv_mass, kdrag, h, h2, f0, ks, kd, u, c, ptr, spring, sign, dv, r, p, z,
+           dinv, w):
+    """Particle i's start of the PCG: ``dv = 0``, the residual
+    ``r = h f0 - h^2 sum sign w`` (``w`` from :func:`_rhs_spring`), the
+    Jacobi preconditioner ``dinv``, ``z = dinv r``, ``p = z``; all 0 for a
+    pinned particle (the filter)."""
+    zero = f0[0, i] - f0[0, i]
+    gx, gy, gz = csr_gather(zero, zero, zero, i, ptr, spring, sign, w)
+    d0, d1, d2 = _jacobi_diag(i, mass[i] + h * kdrag, ptr, spring, ks, kd, u, c, h, h2)
+    dv[0, i] = 0
+    dv[1, i] = 0
+    dv[2, i] = 0
+    if inv_mass[i] == 0:
+        for d in range(3):
+            r[d, i] = 0
+            z[d, i] = 0
+            p[d, i] = 0
+            dinv[d, i] = 0
+    else:
+        r[0, i] = h * f0[0, i] - h2 * gx
+        r[1, i] = h * f0[1, i] - h2 * gy
+        r[2, i] = h * f0[2, i] - h2 * gz
+        dinv[0, i] = 1 / d0
+        dinv[1, i] = 1 / d1
+        dinv[2, i] = 1 / d2
+        for d in range(3):
+            z[d, i] = dinv[d, i] * r[d, i]
+            p[d, i] = z[d, i]
+
+
+@jit
+def _matvec_particle(i, p, mass, inv_mass, kdrag, h, ptr, spring, sign, w, q):
+    """``q_i = (m_i + h k) p_i + sum sign w`` (``w`` from
+    :func:`_matvec_spring`), 0 for a pinned particle (the filter)."""
+    if inv_mass[i] == 0:
+        q[0, i] = 0
+        q[1, i] = 0
+        q[2, i] = 0
+        return
+    diag0 = mass[i] + h * kdrag
+    q[0, i], q[1, i], q[2, i] = csr_gather(diag0 * p[0, i], diag0 * p[1, i], diag0 * p[2, i],
+                                           i, ptr, spring, sign, w)
+
+
 @twin
 def cg_solve(mass, inv_mass, kdrag, h, f0, v0, a, b, ks, kd, u, c, ptr, spring, sign,
              tol, max_iter, dv, r, p, q, z, dinv, w):
@@ -59,104 +159,29 @@ def cg_solve(mass, inv_mass, kdrag, h, f0, v0, a, b, ks, kd, u, c, ptr, spring, 
     ``r^T z <= tol^2 r0^T z0`` or after ``max_iter`` iterations.  r, p, q, z,
     dinv (3, N) and w (3, M) are work arrays.  Returns (iterations, the final
     relative preconditioned residual ``sqrt(r^T z / r0^T z0)``).
+
+    The ``prange`` loops stay here (a helper's loop would run serially in
+    the parallel copy); their bodies are the helpers above.
     """
     n = mass.shape[0]
     m_springs = a.shape[0]
     h2 = h * h
     # Right-hand side: w_s = -df_a/dx_a (v_a - v_b), so h^2 (df/dx v0)_i = -h^2 sum sign w.
     for s in prange(m_springs):
-        i = a[s]
-        j = b[s]
-        dx = v0[0, i] - v0[0, j]
-        dy = v0[1, i] - v0[1, j]
-        dz = v0[2, i] - v0[2, j]
-        kc = ks[s] * c[s]
-        kt = ks[s] - kc
-        ud = u[0, s] * dx + u[1, s] * dy + u[2, s] * dz
-        w[0, s] = kc * dx + kt * ud * u[0, s]
-        w[1, s] = kc * dy + kt * ud * u[1, s]
-        w[2, s] = kc * dz + kt * ud * u[2, s]
+        _rhs_spring(s, v0, a, b, ks, u, c, w)
     for i in prange(n):
-        diag0 = mass[i] + h * kdrag
-        gx = f0[0, i] - f0[0, i]
-        gy = gx
-        gz = gx
-        d0 = diag0
-        d1 = diag0
-        d2 = diag0
-        for k in range(ptr[i], ptr[i + 1]):
-            s = spring[k]
-            sg = sign[k]
-            gx += sg * w[0, s]
-            gy += sg * w[1, s]
-            gz += sg * w[2, s]
-            beta = h2 * ks[s] * c[s]
-            gamma = h2 * (ks[s] - ks[s] * c[s]) + h * kd[s]
-            d0 += beta + gamma * u[0, s] * u[0, s]
-            d1 += beta + gamma * u[1, s] * u[1, s]
-            d2 += beta + gamma * u[2, s] * u[2, s]
-        dv[0, i] = 0
-        dv[1, i] = 0
-        dv[2, i] = 0
-        if inv_mass[i] == 0:
-            for d in range(3):
-                r[d, i] = 0
-                z[d, i] = 0
-                p[d, i] = 0
-                dinv[d, i] = 0
-        else:
-            r[0, i] = h * f0[0, i] - h2 * gx
-            r[1, i] = h * f0[1, i] - h2 * gy
-            r[2, i] = h * f0[2, i] - h2 * gz
-            dinv[0, i] = 1 / d0
-            dinv[1, i] = 1 / d1
-            dinv[2, i] = 1 / d2
-            for d in range(3):
-                z[d, i] = dinv[d, i] * r[d, i]
-                p[d, i] = z[d, i]
-    delta = 0.0
-    for i in range(n):
-        for d in range(3):
-            delta += np.float64(r[d, i]) * np.float64(z[d, i])
+        _start(i, mass, inv_mass, kdrag, h, h2, f0, ks, kd, u, c, ptr, spring, sign, dv, r, p,
+               z, dinv, w)
+    delta = dot_f64(r, z)
     delta0 = delta
     it = 0
     while it < max_iter and delta > tol * tol * delta0:
         # q = A p, filtered.
         for s in prange(m_springs):
-            i = a[s]
-            j = b[s]
-            dx = p[0, i] - p[0, j]
-            dy = p[1, i] - p[1, j]
-            dz = p[2, i] - p[2, j]
-            beta = h2 * ks[s] * c[s]
-            gamma = h2 * (ks[s] - ks[s] * c[s]) + h * kd[s]
-            ud = gamma * (u[0, s] * dx + u[1, s] * dy + u[2, s] * dz)
-            w[0, s] = beta * dx + ud * u[0, s]
-            w[1, s] = beta * dy + ud * u[1, s]
-            w[2, s] = beta * dz + ud * u[2, s]
+            _matvec_spring(s, p, a, b, ks, kd, u, c, h, h2, w)
         for i in prange(n):
-            if inv_mass[i] == 0:
-                q[0, i] = 0
-                q[1, i] = 0
-                q[2, i] = 0
-                continue
-            diag0 = mass[i] + h * kdrag
-            qx = diag0 * p[0, i]
-            qy = diag0 * p[1, i]
-            qz = diag0 * p[2, i]
-            for k in range(ptr[i], ptr[i + 1]):
-                s = spring[k]
-                sg = sign[k]
-                qx += sg * w[0, s]
-                qy += sg * w[1, s]
-                qz += sg * w[2, s]
-            q[0, i] = qx
-            q[1, i] = qy
-            q[2, i] = qz
-        pq = 0.0
-        for i in range(n):
-            for d in range(3):
-                pq += np.float64(p[d, i]) * np.float64(q[d, i])
+            _matvec_particle(i, p, mass, inv_mass, kdrag, h, ptr, spring, sign, w, q)
+        pq = dot_f64(p, q)
         if not pq > 0:
             break  # p = 0 (converged to round-off) or a non-finite state
         alpha = delta / pq
@@ -166,10 +191,7 @@ def cg_solve(mass, inv_mass, kdrag, h, f0, v0, a, b, ks, kd, u, c, ptr, spring, 
                 r[d, i] -= alpha * q[d, i]
                 z[d, i] = dinv[d, i] * r[d, i]
         delta_old = delta
-        delta = 0.0
-        for i in range(n):
-            for d in range(3):
-                delta += np.float64(r[d, i]) * np.float64(z[d, i])
+        delta = dot_f64(r, z)
         beta_cg = delta / delta_old
         for i in prange(n):
             for d in range(3):

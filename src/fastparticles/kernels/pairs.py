@@ -25,7 +25,7 @@ inverses [1/m], 0 on free axes, in the positions' dtype
 import math
 
 from .._jit import prange, twin
-from .neighbors import min_image
+from ._lanes import box_scalars, separation, serial_sum
 
 
 @twin
@@ -56,8 +56,7 @@ def lj_forces(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, f):
     """
     s2 = sigma * sigma
     c24 = 24.0 * eps
-    Lx, Ly, Lz = L[0], L[1], L[2]
-    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -70,9 +69,7 @@ def lj_forces(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, f):
         fz = f[2, i]
         for k in range(ptr[i], ptr[i + 1]):
             j = nbr[k]
-            lx = min_image(xi - x_[j], Lx, ix)
-            ly = min_image(yi - y_[j], Ly, iy)
-            lz = min_image(zi - z_[j], Lz, iz)
+            lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
             r2 = lx * lx + ly * ly + lz * lz
             if r2 < rc2:
                 ir2 = 1.0 / r2
@@ -110,8 +107,7 @@ def lj_energy(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, shift, e):
     """
     s2 = sigma * sigma
     c4 = 4.0 * eps
-    Lx, Ly, Lz = L[0], L[1], L[2]
-    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -125,19 +121,14 @@ def lj_energy(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, shift, e):
             j = nbr[k]
             if j <= i:
                 continue
-            lx = min_image(xi - x_[j], Lx, ix)
-            ly = min_image(yi - y_[j], Ly, iy)
-            lz = min_image(zi - z_[j], Lz, iz)
+            lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
             r2 = lx * lx + ly * ly + lz * lz
             if r2 < rc2:
                 s6 = s2 / r2
                 s6 = s6 * s6 * s6
                 acc += c4 * (s6 * s6 - s6) - shift
         e[i] = acc
-    total = 0.0
-    for i in range(n):
-        total += e[i]
-    return total
+    return serial_sum(e)
 
 
 def lj_shift(eps, sigma, rc):
@@ -176,8 +167,7 @@ def contact_forces(xs, vs, radius, ptr, nbr, L, inv_L, kn, gn, gt, mu, f):
     f : ndarray, shape (3, N)
         Force accumulator [N], added to.
     """
-    Lx, Ly, Lz = L[0], L[1], L[2]
-    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -197,9 +187,7 @@ def contact_forces(xs, vs, radius, ptr, nbr, L, inv_L, kn, gn, gt, mu, f):
         fz = f[2, i]
         for k in range(ptr[i], ptr[i + 1]):
             j = nbr[k]
-            lx = min_image(xi - x_[j], Lx, ix)
-            ly = min_image(yi - y_[j], Ly, iy)
-            lz = min_image(zi - z_[j], Lz, iz)
+            lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
             r2 = lx * lx + ly * ly + lz * lz
             R = ri + radius[j]
             if r2 < R * R and r2 > 0:
@@ -246,8 +234,7 @@ def contact_energy(xs, radius, ptr, nbr, L, inv_L, kn, e):
     float
         ``sum(e)``, summed serially in index order [J].
     """
-    Lx, Ly, Lz = L[0], L[1], L[2]
-    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -263,19 +250,14 @@ def contact_energy(xs, radius, ptr, nbr, L, inv_L, kn, e):
             j = nbr[k]
             if j <= i:
                 continue
-            lx = min_image(xi - x_[j], Lx, ix)
-            ly = min_image(yi - y_[j], Ly, iy)
-            lz = min_image(zi - z_[j], Lz, iz)
+            lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
             r2 = lx * lx + ly * ly + lz * lz
             R = ri + radius[j]
             if r2 < R * R:
                 d = R - math.sqrt(r2)
                 acc += h * d * d
         e[i] = acc
-    total = 0.0
-    for i in range(n):
-        total += e[i]
-    return total
+    return serial_sum(e)
 
 
 @twin(cache=False)
@@ -293,8 +275,7 @@ def pair_forces(xs, vs, ptr, nbr, L, inv_L, rc2, fn, f):
         Squared cutoff [m^2].
     (others as :func:`lj_forces`; ``vs`` (3, N) velocities [m/s])
     """
-    Lx, Ly, Lz = L[0], L[1], L[2]
-    ix, iy, iz = inv_L[0], inv_L[1], inv_L[2]
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -313,9 +294,7 @@ def pair_forces(xs, vs, ptr, nbr, L, inv_L, rc2, fn, f):
         fz = f[2, i]
         for k in range(ptr[i], ptr[i + 1]):
             j = nbr[k]
-            lx = min_image(xi - x_[j], Lx, ix)
-            ly = min_image(yi - y_[j], Ly, iy)
-            lz = min_image(zi - z_[j], Lz, iz)
+            lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
             r2 = lx * lx + ly * ly + lz * lz
             if r2 < rc2:
                 gx, gy, gz = fn((lx, ly, lz), (ui - u_[j], vi - v_[j], wi - w_[j]),
