@@ -1,12 +1,22 @@
-"""Cold start: a second fresh process loads every kernel from the disk cache.
+"""Cold start: a second fresh process loads every kernel from the disk cache;
+and the cache key changes with every kernel source (``_jit.source_tag``), so
+an edit to an inlined callee in another file is not hidden by a stale entry.
 
 Checked through the dispatchers' cache statistics, not with a timing.
 """
 
+import importlib
 import json
 import os
+import pkgutil
+import shutil
 import subprocess
 import sys
+
+import numba
+
+import fastparticles
+from fastparticles import _jit, kernels
 
 SCRIPT = r"""
 import io, json, contextlib, warnings
@@ -70,3 +80,95 @@ def test_second_process_compiles_nothing(tmp_path):
     for name in ("derivative_springs_parallel", "explicit_update_serial", "explicit_free_serial",
                  "scan_serial", "fused_guarded_serial", "scan_copy_serial", "kinetic"):
         assert name in second["used"], name
+
+
+# -- the cache key follows every kernel source (fastparticles._jit.source_tag) --------
+PKG = os.path.dirname(os.path.abspath(fastparticles.__file__))
+
+
+def _copy_sources(dst):
+    kdir = dst / "kernels"
+    kdir.mkdir()
+    for name in os.listdir(os.path.join(PKG, "kernels")):
+        if name.endswith(".py"):
+            shutil.copy(os.path.join(PKG, "kernels", name), kdir / name)
+    shutil.copy(os.path.join(PKG, "_jit.py"), dst / "_jit.py")
+    return kdir
+
+
+def test_tag_changes_with_every_kernel_source(tmp_path):
+    kdir = _copy_sources(tmp_path)
+    base = _jit.source_tag(str(kdir))
+    assert base == _jit.TAG  # the same sources give the installed tag
+    files = sorted(kdir.glob("*.py")) + [tmp_path / "_jit.py"]
+    assert len(files) >= 12
+    seen = {base}
+    for path in files:
+        text = path.read_text()
+        path.write_text(text + "\n# an edit\n")
+        tag = _jit.source_tag(str(kdir))
+        assert tag not in seen, f"{path.name}: an edit left the cache key unchanged"
+        seen.add(tag)
+        path.write_text(text)
+        assert _jit.source_tag(str(kdir)) == base
+    (kdir / "new_kernels.py").write_text("")  # a new module counts too
+    assert _jit.source_tag(str(kdir)) not in seen
+
+
+def test_every_cached_kernel_name_carries_the_tag():
+    suffix = "_" + _jit.TAG
+    count = 0
+    for info in pkgutil.iter_modules(kernels.__path__):
+        mod = importlib.import_module(f"fastparticles.kernels.{info.name}")
+        for name, obj in vars(mod).items():
+            if isinstance(obj, _jit.Twin):
+                ds = obj.dispatchers
+            elif isinstance(obj, numba.core.registry.CPUDispatcher):
+                ds = (obj,)
+            else:
+                continue
+            for d in ds:
+                if d.targetoptions.get("cache", False):
+                    assert d.py_func.__qualname__.endswith(suffix), (info.name, name)
+                    count += 1
+    assert count > 50
+    from fastparticles.kernels import guard
+    assert not hasattr(guard, "_dependency_tag")  # no special case left
+
+
+EDIT_SCRIPT = r"""
+import numpy as np
+from fastparticles.kernels import collisions
+pp = np.array([[0.0, 0.0, 0.0]]); pn = np.array([[0.0, 0.0, 1.0]])
+out = collisions.collide_all(0.1, 0.2, -0.05, 0.3, 0.0, -2.0, pp, pn, np.array([0.5]),
+                             np.array([0.0]), 1e-3, 0.0)
+st = collisions.collide_all.stats
+print(repr(out[5]), sum(st.cache_hits.values()))
+"""
+
+
+def test_an_edit_to_an_inlined_callee_recompiles_its_caller(tmp_path):
+    # collisions.collide_all calls _lanes.collide_one: Numba's own check
+    # sees only collisions.py, which this edit leaves alone.
+    src = tmp_path / "src"
+    shutil.copytree(PKG, src / "fastparticles",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    env = dict(os.environ, PYTHONPATH=str(src), NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+
+    def vz():
+        res = subprocess.run([sys.executable, "-c", EDIT_SCRIPT], env=env, cwd=tmp_path,
+                             capture_output=True, text=True, timeout=900)
+        assert res.returncode == 0, res.stderr
+        v, hits = res.stdout.split()
+        return float(v), int(hits)
+
+    v0, _ = vz()
+    assert v0 == 0.5 * 2.0  # restitution 0.5 of the normal speed 2 m/s
+    v1, hits = vz()
+    assert (v1, hits) == (v0, 1)  # from the cache
+    lanes = src / "fastparticles" / "kernels" / "_lanes.py"
+    text = lanes.read_text()
+    assert text.count("vn_new = -kr * vn\n") == 1
+    lanes.write_text(text.replace("vn_new = -kr * vn\n", "vn_new = -(kr + kr) * vn\n"))
+    v2, _ = vz()
+    assert v2 == 2 * 0.5 * 2.0  # the edited response, not stale machine code

@@ -8,6 +8,7 @@ threads sleep (``OMP_WAIT_POLICY=PASSIVE``) unless the user chose otherwise,
 and ``FASTPARTICLES_THREADS`` sets the thread count (``docs/threads.md``).
 """
 
+import hashlib
 import os
 import sys
 import types
@@ -123,21 +124,74 @@ PARALLEL_MIN = 20_000
 FORCE = None
 
 
-def jit(fn):
-    """A serial kernel, or a helper inlined into kernels."""
-    return numba.njit(**OPTIONS)(fn)
+# -- the disk cache's key ----------------------------------------------------------
+# Numba's disk cache checks the source file of the function it compiles (its
+# time stamp and size), not the files of the functions compiled into it: a
+# kernel of fused.py that calls collisions.corner would load its stale machine
+# code from the cache after collisions.py changed.  So every cached kernel is
+# named after a hash of the sources of the whole ``kernels`` package and of
+# this file: any edit to any of them recompiles every kernel.  This costs
+# users nothing (an installed package's files do not change) and a
+# development checkout one full compile per kernel edit.
+_KERNELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kernels")
+
+
+def source_tag(kernels_dir=_KERNELS, jit_file=None):
+    """A short hash of the sources every cached kernel is compiled from.
+
+    Parameters
+    ----------
+    kernels_dir : str
+        The ``kernels`` package directory: every ``*.py`` file in it, by
+        name and content, in name order.
+    jit_file : str, optional
+        This module's source (default: ``_jit.py`` beside ``kernels_dir``).
+
+    Returns
+    -------
+    str
+        12 hex digits; ``"nosrc"`` when a source cannot be read (an install
+        without sources: then nothing can change either).
+    """
+    if jit_file is None:
+        jit_file = os.path.join(os.path.dirname(kernels_dir), "_jit.py")
+    h = hashlib.sha1()
+    try:
+        names = sorted(n for n in os.listdir(kernels_dir) if n.endswith(".py"))
+        for name, path in [("_jit.py", jit_file)] + [
+                (n, os.path.join(kernels_dir, n)) for n in names]:
+            with open(path, "rb") as f:
+                data = f.read()
+            h.update(f"{name}\0{len(data)}\0".encode())
+            h.update(data)
+    except OSError:
+        return "nosrc"
+    return h.hexdigest()[:12]
+
+
+#: The tag in every cached kernel's name (:func:`source_tag` of this package).
+TAG = source_tag()
 
 
 def _clone(fn, suffix):
     # A copy of the function under another name: Numba keys its disk cache on
     # the qualified name, so a serial and a parallel dispatcher of one source
-    # function would overwrite each other's cache entries.
+    # function would overwrite each other's cache entries.  The qualified name
+    # also carries TAG (see source_tag); __name__ does not (it is what a
+    # person or a test reads).
     g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix,
                            fn.__defaults__, fn.__closure__)
-    g.__qualname__ = fn.__qualname__ + suffix
+    g.__qualname__ = f"{fn.__qualname__}{suffix}_{TAG}"
     g.__module__ = fn.__module__
     g.__doc__ = fn.__doc__
+    g.__kwdefaults__ = fn.__kwdefaults__
     return g
+
+
+def jit(fn):
+    """A serial kernel, or a helper inlined into kernels (cached under a
+    name that carries :data:`TAG`)."""
+    return numba.njit(**OPTIONS)(_clone(fn, ""))
 
 
 class Twin:

@@ -12,12 +12,7 @@ for any thread count.  The per-block results go to ``out`` (one row per
 block, written only by that block's iteration) and are combined serially.
 """
 
-import hashlib
-import inspect
-
 from .._jit import jit, prange, twin
-from . import collisions as _collisions
-from . import fused as _fused
 from .fused import explicit_free as _free
 
 #: Particles per block of the reduction.
@@ -67,6 +62,31 @@ def _copy_row(A, B):
         B[i] = A[i]
 
 
+@jit
+def _rows(xs, vs, lo, hi):
+    """The six (N,) rows of particles ``lo:hi`` of x and v (views)."""
+    return xs[0, lo:hi], xs[1, lo:hi], xs[2, lo:hi], vs[0, lo:hi], vs[1, lo:hi], vs[2, lo:hi]
+
+
+@jit
+def _copy_rows(X, Y, Z, VX, VY, VZ, sx, sv, lo, hi):
+    """The rows into the snapshot's particles ``lo:hi``."""
+    _copy_row(X, sx[0, lo:hi])
+    _copy_row(Y, sx[1, lo:hi])
+    _copy_row(Z, sx[2, lo:hi])
+    _copy_row(VX, sv[0, lo:hi])
+    _copy_row(VY, sv[1, lo:hi])
+    _copy_row(VZ, sv[2, lo:hi])
+
+
+@jit
+def _put(out, b, mx, mv, bad):
+    """Block b's scan result into its row of ``out``."""
+    out[b, 0] = mx
+    out[b, 1] = mv
+    out[b, 2] = bad
+
+
 @twin
 def scan(xs, vs, out):
     """Scale and finiteness of the state.
@@ -94,16 +114,9 @@ def scan(xs, vs, out):
     for b in prange(nb):
         lo = b * BLOCK
         hi = min(lo + BLOCK, n)
-        X = xs[0, lo:hi]
-        Y = xs[1, lo:hi]
-        Z = xs[2, lo:hi]
-        VX = vs[0, lo:hi]
-        VY = vs[1, lo:hi]
-        VZ = vs[2, lo:hi]
+        X, Y, Z, VX, VY, VZ = _rows(xs, vs, lo, hi)
         mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
-        out[b, 0] = mx
-        out[b, 1] = mv
-        out[b, 2] = bad
+        _put(out, b, mx, mv, bad)
     return _combine(out, nb)
 
 
@@ -116,42 +129,18 @@ def scan_copy(xs, vs, sx, sv, out):
     for b in prange(nb):
         lo = b * BLOCK
         hi = min(lo + BLOCK, n)
-        X = xs[0, lo:hi]
-        Y = xs[1, lo:hi]
-        Z = xs[2, lo:hi]
-        VX = vs[0, lo:hi]
-        VY = vs[1, lo:hi]
-        VZ = vs[2, lo:hi]
+        X, Y, Z, VX, VY, VZ = _rows(xs, vs, lo, hi)
         # Copy, then scan the block while it is in L1.
-        _copy_row(X, sx[0, lo:hi])
-        _copy_row(Y, sx[1, lo:hi])
-        _copy_row(Z, sx[2, lo:hi])
-        _copy_row(VX, sv[0, lo:hi])
-        _copy_row(VY, sv[1, lo:hi])
-        _copy_row(VZ, sv[2, lo:hi])
+        _copy_rows(X, Y, Z, VX, VY, VZ, sx, sv, lo, hi)
         mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
-        out[b, 0] = mx
-        out[b, 1] = mv
-        out[b, 2] = bad
+        _put(out, b, mx, mv, bad)
     return _combine(out, nb)
 
 
 _free_serial = _free.serial
 
 
-def _dependency_tag():
-    # Numba's disk cache is invalidated by changes to the file that defines a
-    # kernel, not to the kernels it calls.  fused_guarded compiles
-    # fused.explicit_free (and collisions.collide_one) into itself, so its
-    # cache entry is named after a hash of those sources: an edit there
-    # recompiles it instead of loading stale code.
-    try:
-        src = "".join(inspect.getsource(m) for m in (_fused, _collisions))
-    except (OSError, TypeError):  # no sources installed: nothing can change
-        return "nosrc"
-    return hashlib.sha1(src.encode()).hexdigest()[:12]
-
-
+@twin
 def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
                   n_steps, symplectic, drag, slice_size, out0, out1):
     """The time-fused explicit step (``kernels.fused.explicit_free``, called
@@ -169,32 +158,15 @@ def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu,
     for s in prange(ns):
         lo = s * slice_size
         hi = min(lo + slice_size, n)
-        X = xs[0, lo:hi]
-        Y = xs[1, lo:hi]
-        Z = xs[2, lo:hi]
-        VX = vs[0, lo:hi]
-        VY = vs[1, lo:hi]
-        VZ = vs[2, lo:hi]
+        X, Y, Z, VX, VY, VZ = _rows(xs, vs, lo, hi)
         mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
-        _copy_row(X, sx[0, lo:hi])
-        _copy_row(Y, sx[1, lo:hi])
-        _copy_row(Z, sx[2, lo:hi])
-        _copy_row(VX, sv[0, lo:hi])
-        _copy_row(VY, sv[1, lo:hi])
-        _copy_row(VZ, sv[2, lo:hi])
-        out0[s, 0] = mx
-        out0[s, 1] = mv
-        out0[s, 2] = bad
+        _copy_rows(X, Y, Z, VX, VY, VZ, sx, sv, lo, hi)
+        _put(out0, s, mx, mv, bad)
         _free_serial(X, Y, Z, VX, VY, VZ, mass[lo:hi], inv_mass[lo:hi], gx, gy, gz, k, pp, pn,
                      kr, mu, v_rest, dt, n_steps, symplectic, drag)
         mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
-        out1[s, 0] = mx
-        out1[s, 1] = mv
-        out1[s, 2] = bad
+        _put(out1, s, mx, mv, bad)
     a = _combine(out0, ns)
     b = _combine(out1, ns)
     return a[0], a[1], a[2], b[0], b[1], b[2]
 
-
-fused_guarded.__qualname__ = f"fused_guarded_{_dependency_tag()}"
-fused_guarded = twin(fused_guarded)
