@@ -60,6 +60,17 @@ def dot_f64(a, b):
     return s
 
 
+@jit
+def put_lane(X, Y, Z, VX, VY, VZ, i, x, y, z, vx, vy, vz):
+    """Store particle i's position and velocity into the six (N,) rows."""
+    X[i] = x
+    Y[i] = y
+    Z[i] = z
+    VX[i] = vx
+    VY[i] = vy
+    VZ[i] = vz
+
+
 # -- gravity and drag -----------------------------------------------------------
 @jit
 def weight(m, gx, gy, gz):
@@ -91,6 +102,15 @@ def scale3(x, y, z, w):
 
 
 # -- springs --------------------------------------------------------------------
+@jit
+def spring_diff(p, s, a, b):
+    """``p[:, a_s] - p[:, b_s]``: spring s's difference of a (3, N) field
+    (``l = x_a - x_b`` of positions, ``v_a - v_b`` of velocities)."""
+    i = a[s]
+    j = b[s]
+    return p[0, i] - p[0, j], p[1, i] - p[1, j], p[2, i] - p[2, j]
+
+
 @jit
 def spring_pull(lx, ly, lz, dvx, dvy, dvz, length, ks, kd, rest):
     """Force [N] of one spring on its end at ``x_i``, for ``length > 0``:

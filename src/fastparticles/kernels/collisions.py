@@ -4,7 +4,7 @@ from .._jit import jit, prange, twin
 # collide_one, the response to one plane, is one of the shared lanes; it is
 # named here too, as collisions.collide_one.
 from ._lanes import collide_one, corner_test, corner_tolerances, dist2, dot3, plane
-from ._lanes import plane_distance
+from ._lanes import plane_distance, put_lane
 
 
 @jit
@@ -145,9 +145,7 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
     for a in range(P):
         if not _in_set(a, pp, pn, homog, ax, ay, az, tol_a):
             continue
-        ax_ = pn[a, 0]
-        ay_ = pn[a, 1]
-        az_ = pn[a, 2]
+        ax_, ay_, az_ = pn[a, 0], pn[a, 1], pn[a, 2]
         ba = _rhs(a, pp, pn, homog, zero)
         yx, yy, yz = _proj1(qx, qy, qz, ax_, ay_, az_, ba)
         yx, yy, yz = _proj1(yx, yy, yz, ax_, ay_, az_, ba)
@@ -156,11 +154,9 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
         for b in range(a + 1, P):
             if not _in_set(b, pp, pn, homog, ax, ay, az, tol_a):
                 continue
-            bx_ = pn[b, 0]
-            by_ = pn[b, 1]
-            bz_ = pn[b, 2]
+            bx_, by_, bz_ = pn[b, 0], pn[b, 1], pn[b, 2]
             bb = _rhs(b, pp, pn, homog, zero)
-            c = ax_ * bx_ + ay_ * by_ + az_ * bz_
+            c = dot3(ax_, ay_, az_, bx_, by_, bz_)
             det = one - c * c
             if det > slack:  # else (anti)parallel: no line
                 yx, yy, yz = _proj2(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
@@ -171,9 +167,7 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
             for e in range(b + 1, P):
                 if not _in_set(e, pp, pn, homog, ax, ay, az, tol_a):
                     continue
-                ex_ = pn[e, 0]
-                ey_ = pn[e, 1]
-                ez_ = pn[e, 2]
+                ex_, ey_, ez_ = pn[e, 0], pn[e, 1], pn[e, 2]
                 be = _rhs(e, pp, pn, homog, zero)
                 det3 = (ax_ * (by_ * ez_ - bz_ * ey_) + ay_ * (bz_ * ex_ - bx_ * ez_)
                         + az_ * (bx_ * ey_ - by_ * ex_))
@@ -283,11 +277,6 @@ def planes(xs, vs, inv_mass, pp, pn, kr, mu, v_rest, drift):
             continue
         x, y, z, vx, vy, vz = collide_all(X[i], Y[i], Z[i], VX[i], VY[i], VZ[i],
                                           pp, pn, kr, mu, v_rest, drift)
-        X[i] = x
-        Y[i] = y
-        Z[i] = z
-        VX[i] = vx
-        VY[i] = vy
-        VZ[i] = vz
+        put_lane(X, Y, Z, VX, VY, VZ, i, x, y, z, vx, vy, vz)
         if pp.shape[0] > 1:
             corner(X, Y, Z, VX, VY, VZ, i, pp, pn)

@@ -1,7 +1,8 @@
 """The notes' derivative loop: clear forces, add each force, gather f/m."""
 
 from .._jit import prange, twin
-from ._lanes import csr_gather, drag_lane, gravity_drag, norm3, scale3, spring_pull, weight
+from ._lanes import (csr_gather, drag_lane, gravity_drag, norm3, scale3, spring_diff,
+                     spring_pull, weight)
 
 
 @twin
@@ -40,17 +41,13 @@ def spring_forces(xs, vs, a, b, ks, kd, rest, fs):
     is safe to run in parallel; ``spring_gather`` then sums per particle.
     """
     for s in prange(a.shape[0]):
-        i = a[s]
-        j = b[s]
-        lx = xs[0, i] - xs[0, j]
-        ly = xs[1, i] - xs[1, j]
-        lz = xs[2, i] - xs[2, j]
+        lx, ly, lz = spring_diff(xs, s, a, b)
         # The same lanes as derivative_springs, so the same bits.
         length = norm3(lx, ly, lz)
         if length > 0:
-            fs[0, s], fs[1, s], fs[2, s] = spring_pull(
-                lx, ly, lz, vs[0, i] - vs[0, j], vs[1, i] - vs[1, j], vs[2, i] - vs[2, j],
-                length, ks[s], kd[s], rest[s])
+            dvx, dvy, dvz = spring_diff(vs, s, a, b)
+            fs[0, s], fs[1, s], fs[2, s] = spring_pull(lx, ly, lz, dvx, dvy, dvz, length, ks[s],
+                                                       kd[s], rest[s])
         else:
             fs[0, s] = 0
             fs[1, s] = 0

@@ -20,7 +20,7 @@ values equal those of the step-by-step path (``tests/test_fused.py``).
 
 from .._jit import jit, prange, twin
 from ._lanes import (collide_one, corner_test, corner_tolerances, drag_lane, gravity_drag,
-                     plane, plane_distance, scale3, weight)
+                     plane, plane_distance, put_lane, scale3, weight)
 from .collisions import corner
 
 #: Particles per cache block: 8 rows of 512 float64 values are 32 KiB.
@@ -46,12 +46,7 @@ def _euler_lane(X, Y, Z, VX, VY, VZ, i, vx, vy, vz, ax, ay, az, dt, symplectic):
         vx = vx + dt * ax
         vy = vy + dt * ay
         vz = vz + dt * az
-    X[i] = x
-    Y[i] = y
-    Z[i] = z
-    VX[i] = vx
-    VY[i] = vy
-    VZ[i] = vz
+    put_lane(X, Y, Z, VX, VY, VZ, i, x, y, z, vx, vy, vz)
     return x, y, z, vx, vy, vz
 
 
@@ -148,12 +143,7 @@ def _collide_block(X, Y, Z, VX, VY, VZ, inv_mass, px, py, pz, nx, ny, nz, kr, mu
         x, y, z, vx, vy, vz = collide_one(X[i], Y[i], Z[i], VX[i], VY[i], VZ[i],
                                           px, py, pz, nx, ny, nz, kr, mu, v_rest, drift)
         if inv_mass[i] != 0:
-            X[i] = x
-            Y[i] = y
-            Z[i] = z
-            VX[i] = vx
-            VY[i] = vy
-            VZ[i] = vz
+            put_lane(X, Y, Z, VX, VY, VZ, i, x, y, z, vx, vy, vz)
 
 
 @jit

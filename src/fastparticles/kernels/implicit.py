@@ -20,7 +20,7 @@ search direction (the paper's modified PCG), so their ``dv`` stays 0.
 """
 
 from .._jit import jit, prange, twin
-from ._lanes import csr_gather, dot3, dot_f64
+from ._lanes import csr_gather, dot3, dot_f64, spring_diff
 
 
 @twin
@@ -28,11 +28,7 @@ def spring_frames(xs, a, b, rest, u, c):
     """Unit vectors ``u`` (3, M) from b to a and clamps ``c`` (M,) per spring;
     ``u = 0, c = 0`` for a spring of zero length (it has no force either)."""
     for s in prange(a.shape[0]):
-        i = a[s]
-        j = b[s]
-        lx = xs[0, i] - xs[0, j]
-        ly = xs[1, i] - xs[1, j]
-        lz = xs[2, i] - xs[2, j]
+        lx, ly, lz = spring_diff(xs, s, a, b)
         length = (lx * lx + ly * ly + lz * lz) ** 0.5
         if length > 0:
             u[0, s] = lx / length
@@ -57,17 +53,9 @@ def _spring_coefs(s, ks, kd, c, h, h2):
 
 
 @jit
-def _diff(p, s, a, b):
-    """``p[:, a_s] - p[:, b_s]``: spring s's difference of a (3, N) field."""
-    i = a[s]
-    j = b[s]
-    return p[0, i] - p[0, j], p[1, i] - p[1, j], p[2, i] - p[2, j]
-
-
-@jit
 def _rhs_spring(s, v0, a, b, ks, u, c, w):
     """``w_s = -df_a/dx_a (v_a - v_b)`` for the right-hand side."""
-    dx, dy, dz = _diff(v0, s, a, b)
+    dx, dy, dz = spring_diff(v0, s, a, b)
     kc = ks[s] * c[s]
     kt = ks[s] - kc
     ud = dot3(u[0, s], u[1, s], u[2, s], dx, dy, dz)
@@ -79,7 +67,7 @@ def _rhs_spring(s, v0, a, b, ks, u, c, w):
 @jit
 def _matvec_spring(s, p, a, b, ks, kd, u, c, h, h2, w):
     """``w_s = C_s (p_a - p_b)``: spring s's part of ``A p``."""
-    dx, dy, dz = _diff(p, s, a, b)
+    dx, dy, dz = spring_diff(p, s, a, b)
     beta, gamma = _spring_coefs(s, ks, kd, c, h, h2)
     ud = gamma * dot3(u[0, s], u[1, s], u[2, s], dx, dy, dz)
     w[0, s] = beta * dx + ud * u[0, s]

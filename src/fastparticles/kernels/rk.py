@@ -119,6 +119,14 @@ def rms_scaled(y, y0, rtol, atol):
     return big * (s / n) ** 0.5
 
 
+@jit
+def _drift(v, x, a, h, half):
+    """One component's first half of velocity Verlet: ``(v + h a, v + h/2 a,
+    x + h (v + h/2 a))``."""
+    vh = v + half * a
+    return v + h * a, vh, x + h * vh
+
+
 @twin
 def verlet_drift(xs, vs, a, h, vp):
     """First half of velocity Verlet, in place, for (3, N) arrays:
@@ -127,11 +135,7 @@ def verlet_drift(xs, vs, a, h, vp):
     half = h / 2
     for i in prange(xs.shape[1]):
         for d in range(3):
-            v = vs[d, i]
-            vp[d, i] = v + h * a[d, i]
-            v = v + half * a[d, i]
-            vs[d, i] = v
-            xs[d, i] = xs[d, i] + h * v
+            vp[d, i], vs[d, i], xs[d, i] = _drift(vs[d, i], xs[d, i], a[d, i], h, half)
 
 
 @twin
@@ -152,11 +156,7 @@ def verlet_drift_to(xs, vs, a, h, x1, vh, vp):
     half = h / 2
     for i in prange(xs.shape[1]):
         for d in range(3):
-            v = vs[d, i]
-            vp[d, i] = v + h * a[d, i]
-            v = v + half * a[d, i]
-            vh[d, i] = v
-            x1[d, i] = xs[d, i] + h * v
+            vp[d, i], vh[d, i], x1[d, i] = _drift(vs[d, i], xs[d, i], a[d, i], h, half)
 
 
 @twin
