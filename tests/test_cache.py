@@ -127,10 +127,9 @@ def test_every_cached_kernel_name_carries_the_tag():
                 ds = (obj,)
             else:
                 continue
-            for d in ds:
-                if d.targetoptions.get("cache", False):
-                    assert d.py_func.__qualname__.endswith(suffix), (info.name, name)
-                    count += 1
+            for d in ds:  # (the uncached ones, for user functions, are tagged too)
+                assert d.py_func.__qualname__.endswith(suffix), (info.name, name)
+                count += 1
     assert count > 50
     from fastparticles.kernels import guard
     assert not hasattr(guard, "_dependency_tag")  # no special case left
