@@ -1,9 +1,11 @@
 """The one place that sets Numba options for every kernel.
 
 Every kernel is compiled with ``cache=True`` so a fresh process loads machine
-code from disk instead of compiling.  Where the installed package directory is
-read-only, Numba's cache goes to a per-user directory (``NUMBA_CACHE_DIR``),
-set here before Numba is imported.  So are the threading defaults: waiting
+code from disk instead of compiling; each cached kernel's name carries a hash
+of the kernel sources (:func:`source_tag`), so an edit to a kernel never
+loads stale code into another that inlined it.  Where the installed package
+directory is read-only, Numba's cache goes to a per-user directory
+(``NUMBA_CACHE_DIR``), set here before Numba is imported.  So are the threading defaults: waiting
 threads sleep (``OMP_WAIT_POLICY=PASSIVE``) unless the user chose otherwise,
 and ``FASTPARTICLES_THREADS`` sets the thread count (``docs/threads.md``).
 """
