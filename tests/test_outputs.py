@@ -562,3 +562,79 @@ def test_vtk_force_keeps_the_old_output_when_the_new_one_cannot_move_in(tmp_path
     assert len(outputs.load(p).t) == 3  # the old output, whole, where it was
     assert str(e.value).endswith(partial) and os.path.isdir(partial)
     assert sorted(os.listdir(tmp_path)) == sorted(["a", "a.pvd", os.path.basename(partial)])
+
+
+# -- the lock file beside an output --------------------------------------------------
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_a_symlink_under_the_lock_name_is_refused_and_its_target_kept(tmp_path, fmt, suffix):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    lockname = tmp_path / f".a{suffix}.lock"
+    lockname.symlink_to(victim)
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        write(fmt, tmp_path / ("a" + suffix))
+    assert victim.read_text() == "precious" and os.path.islink(lockname)
+    assert sorted(os.listdir(tmp_path)) == sorted(["victim.txt", lockname.name])
+    dangling = tmp_path / ".b.npz.lock"  # a link to nothing is not created through either
+    dangling.symlink_to(tmp_path / "made.txt")
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        write("npz", tmp_path / "b.npz")
+    assert not (tmp_path / "made.txt").exists()
+
+
+def test_a_users_file_under_the_lock_name_is_neither_truncated_nor_removed(tmp_path):
+    user = tmp_path / ".a.npz.lock"
+    user.write_text("precious\n")
+    with pytest.raises(outputs.OutputRefused, match="is not a fastparticles lock file"):
+        write("npz", tmp_path / "a.npz")
+    assert user.read_text() == "precious\n"
+    # a hard link to a user's file, even one that reads like a pid, is not ours either
+    (tmp_path / "digits.txt").write_text("123\n")
+    os.link(tmp_path / "digits.txt", tmp_path / ".b.npz.lock")
+    with pytest.raises(outputs.OutputRefused, match="has other links"):
+        write("npz", tmp_path / "b.npz")
+    assert (tmp_path / "digits.txt").read_text() == "123\n"
+    os.mkfifo(tmp_path / ".c.npz.lock")
+    with pytest.raises(outputs.OutputRefused, match="is not a regular file"):
+        write("npz", tmp_path / "c.npz")
+    assert sorted(os.listdir(tmp_path)) == [".a.npz.lock", ".b.npz.lock", ".c.npz.lock",
+                                            "digits.txt"]
+
+
+def test_a_lock_file_left_by_a_killed_run_is_reused_and_removed(tmp_path):
+    for text in ("", "4242\n", "fastparticles lock, pid 4242\n"):
+        (tmp_path / ".a.npz.lock").write_text(text)
+        write("npz", tmp_path / "a.npz", force=bool(text))
+        assert sorted(os.listdir(tmp_path)) == ["a.npz"]
+
+
+def test_the_lock_file_names_its_holder(tmp_path):
+    p = tmp_path / "a.npz"
+    with outputs.lock(p, "busy"):
+        assert (tmp_path / ".a.npz.lock").read_text() == f"fastparticles lock, pid {os.getpid()}\n"
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_batch_lock_that_is_a_users_file_is_refused(tmp_path):
+    from fastparticles import batch
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (out / ".fastparticles-batch.lock").symlink_to(victim)
+    (tmp_path / "s.toml").write_text(SCENE)
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        batch.batch([str(tmp_path / "s.toml")], str(out), "npz", 1, None, False, {})
+    assert victim.read_text() == "precious"
+    assert os.listdir(out) == [".fastparticles-batch.lock"]
+
+
+def test_a_full_disk_when_the_lock_is_taken_is_refused_and_leaves_no_lock(tmp_path,
+                                                                          monkeypatch):
+    def full(fd, data):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(outputs.os, "write", full)
+    with pytest.raises(outputs.OutputRefused, match="No space left on device"):
+        write("npz", tmp_path / "a.npz")
+    monkeypatch.undo()
+    assert os.listdir(tmp_path) == []
