@@ -323,6 +323,12 @@ def main(argv=None):
         parser.print_help()
         return 0
     shown, warnings.showwarning = warnings.showwarning, _show_warning
+    import signal, threading  # SIGTERM ends a run as Ctrl-C does (partial, lock removed)
+
+    def terminated(signum, frame):  # in the main process only: batch workers keep SIG_DFL
+        raise SystemExit(128 + signum)  # unwinds through the writers' cleanup: exit 143
+    term = (signal.signal(signal.SIGTERM, terminated) if args.command == "run" and
+            threading.current_thread() is threading.main_thread() else None)
     try:
         return COMMANDS[args.command][2](args)
     except (SceneFileError, MissingExtra) as e:
@@ -344,6 +350,8 @@ def main(argv=None):
         return 130
     finally:
         warnings.showwarning = shown
+        if term is not None:
+            signal.signal(signal.SIGTERM, term)
 
 
 if __name__ == "__main__":

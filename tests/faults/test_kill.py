@@ -57,3 +57,19 @@ def test_kill_9_mid_run_leaves_nothing_under_the_final_name(tmp_path, reap, fmt,
     assert partials(tmp_path, name) == left
     assert sorted(os.listdir(tmp_path)) == sorted(["s.toml", "short.toml", "user.txt",
                                                    left[0], name])
+
+
+@pytest.mark.parametrize("fmt, name", FORMATS)
+def test_sigterm_mid_run_removes_the_partial_and_the_lock(tmp_path, reap, fmt, name):
+    (tmp_path / "s.toml").write_text(scene(n=5000))
+    user = tmp_path / "user.txt"
+    user.write_text("the user's own file")
+    proc = start("run", tmp_path / "s.toml", "--out", tmp_path / name)
+    reap.append(proc)
+    wait_for(lambda: progressed(fmt, tmp_path, name), what="frames in the partial", proc=proc)
+    kill(proc, signal.SIGTERM)  # as timeout(1) does
+    rc, _, err = proc.wait(timeout=60), None, proc.stderr.read()
+    assert rc == 128 + signal.SIGTERM, (rc, err)
+    assert "Traceback" not in err, err
+    assert sorted(os.listdir(tmp_path)) == ["s.toml", "user.txt"]  # no output, partial, lock
+    assert user.read_text() == "the user's own file"
