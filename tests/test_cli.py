@@ -251,10 +251,17 @@ def test_run_refuses_an_existing_output_unless_force(chain, tmp_path):
     assert r.returncode == 2 and "exists; pass --force" in r.stderr
     assert "steps" not in r.stdout  # refused before the run
     assert out.read_bytes() == b"precious"
-    r = cli("run", chain, "--out", out, "--force")
+    r = cli("run", chain, "--out", out, "--force")  # not an output of fastparticles: kept
+    assert r.returncode == 2 and "--force replaces only an output that fastparticles" in r.stderr
+    assert out.read_bytes() == b"precious"
+    out.unlink()
+    assert cli("run", chain, "--out", out).returncode == 0
+    first = os.stat(out).st_ino
+    r = cli("run", chain, "--out", out, "--force")  # an output of ours: replaced
     assert r.returncode == 0, r.stderr
     with np.load(out) as d:
         assert d["x"].shape == (6, 6, 3)
+    assert os.stat(out).st_ino != first
     assert sorted(os.listdir(tmp_path)) == ["c.npz", "chain.toml"]
 
 

@@ -638,3 +638,81 @@ def test_a_full_disk_when_the_lock_is_taken_is_refused_and_leaves_no_lock(tmp_pa
         write("npz", tmp_path / "a.npz")
     monkeypatch.undo()
     assert os.listdir(tmp_path) == []
+
+
+# -- --force replaces only what fastparticles wrote ----------------------------------------
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_force_does_not_replace_a_users_file(tmp_path, fmt, suffix):
+    p = tmp_path / ("user" + suffix)
+    p.write_text("precious")
+    with pytest.raises(outputs.OutputRefused, match="--force replaces only an output that "
+                                                    "fastparticles wrote"):
+        write(fmt, p, force=True)
+    assert p.read_text() == "precious" and os.listdir(tmp_path) == [p.name]
+
+
+def test_force_does_not_replace_other_npz_or_hdf5_files(tmp_path):
+    other = tmp_path / "other.npz"
+    np.savez(other, t=np.zeros(2), x=np.zeros((2, N, 3)), weights=np.ones(3))  # not ours
+    np.savez(tmp_path / "nometa.npz", t=np.zeros(2), x=np.zeros((2, N, 3)))
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f["t"], f["x"] = np.zeros(2), np.zeros((2, N, 3))  # no meta attribute
+    before = tree(tmp_path)
+    for name in ("other.npz", "nometa.npz", "other.h5"):
+        with pytest.raises(outputs.OutputRefused, match="is not an? (npz|HDF5) output of "
+                                                        "fastparticles"):
+            write(outputs.format_for(name), tmp_path / name, force=True)
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_force_does_not_replace_a_fifo_or_a_symlink(tmp_path, fmt, suffix):
+    fifo = tmp_path / ("fifo" + suffix)
+    os.mkfifo(fifo)
+    with pytest.raises(outputs.OutputRefused, match="is not a regular file"):
+        write(fmt, fifo, force=True)
+    ours = tmp_path / "ours"
+    ours.mkdir()
+    write(fmt, ours / ("a" + suffix), k=3)  # an output of ours, behind a link
+    link = tmp_path / ("link" + suffix)
+    link.symlink_to(ours / ("a" + suffix))
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        write(fmt, link, force=True)
+    assert os.path.islink(link) and len(outputs.load(ours / ("a" + suffix)).t) == 3
+    import stat
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    assert sorted(os.listdir(tmp_path)) == sorted([fifo.name, "ours", link.name])
+
+
+def test_force_checks_again_before_the_output_moves_in(tmp_path):
+    p = tmp_path / "a.npz"
+    write("npz", p, k=3)
+    t, x, _ = frames()
+    w = outputs.open_writer("npz", p, N, np.float64, force=True)
+    w.write(t[0], x[0])
+    p.unlink()
+    p.write_text("the user's, meanwhile")
+    with pytest.raises(outputs.OutputError, match="appeared while the run wrote it") as e:
+        w.commit()
+    assert p.read_text() == "the user's, meanwhile"
+    kept = str(e.value).rsplit(" at ", 1)[1]
+    with np.load(kept) as d:
+        np.testing.assert_array_equal(d["x"], x[:1])
+
+
+def test_vtk_force_keeps_a_users_meta_json_index_and_empty_folder(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "meta.json").write_text('{"mine": 1}')  # not a vtk output's meta.json
+    (tmp_path / "b").mkdir()  # an empty folder of the user's
+    (tmp_path / "c.pvd").write_text("my notes")  # a user's file where an index goes
+    before = tree(tmp_path)
+    with pytest.raises(outputs.OutputRefused, match="meta.json"):
+        write("vtk", tmp_path / "a.pvd", force=True)
+    with pytest.raises(outputs.OutputRefused, match="holds no output of fastparticles"):
+        write("vtk", tmp_path / "b.pvd", force=True)
+    with pytest.raises(outputs.OutputRefused, match="is not a ParaView collection"):
+        write("vtk", tmp_path / "c.pvd", force=True)
+    assert tree(tmp_path) == before
+    write("vtk", tmp_path / "d.pvd", k=3)  # our own output is still replaced
+    write("vtk", tmp_path / "d.pvd", k=2, force=True)
+    assert len(outputs.load(tmp_path / "d.pvd").t) == 2

@@ -151,7 +151,8 @@ def _foreign_files(path, stem):
     ours = _vtk_names(stem)
     return sorted(n for n in os.listdir(path)
                   if not ours(n) or not os.path.isfile(os.path.join(path, n))
-                  or os.path.islink(os.path.join(path, n)))
+                  or os.path.islink(os.path.join(path, n))
+                  or (n == "meta.json" and not _our_meta(os.path.join(path, n))))
 
 
 def check_target(path, fmt, force=False):
@@ -180,6 +181,86 @@ def check_target(path, fmt, force=False):
     if not force:
         raise OutputRefused(f"--out {path}: exists; pass --force to replace it, or choose "
                             "another --out")
+    why = _not_ours(path, fmt)
+    if why:
+        raise OutputRefused(_refused_even_with_force(path, why))
+
+
+def _refused_even_with_force(path, why):
+    return (f"--out {path}: {why}; --force replaces only an output that fastparticles "
+            "wrote: remove it yourself or choose another --out")
+
+
+#: The members of an npz output: those it always has, and all it may have.
+_NPZ_NEEDS, _NPZ_MAY = {"t", "x", "meta"}, {"t", "x", "v", "energy", "springs", "meta"}
+#: The datasets of an HDF5 output (and its attribute ``meta``).
+_H5_NEEDS, _H5_MAY = {"t", "x"}, {"t", "x", "v", "energy", "springs"}
+
+
+def _json_object(text):
+    try:
+        return isinstance(json.loads(text), dict)
+    except (TypeError, ValueError):
+        return False
+
+
+def _not_ours(path, fmt):
+    """Why the existing ``path`` is not a ``fmt`` output that fastparticles
+    wrote (a str), or None if it is one.  Only reads ``path``, and only a
+    regular file: a link, device or FIFO is never opened.
+
+    An npz output is a zip of ``.npy`` members, ``t``, ``x`` and ``meta`` (a
+    JSON object) and no others than ``v``, ``energy``, ``springs``; an HDF5
+    output has the datasets ``t`` and ``x``, no others than those, and the
+    attribute ``meta`` (a JSON object); a vtk index is a VTK collection.
+    """
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symbolic link"
+    if not stat.S_ISREG(st.st_mode):
+        return "is not a regular file"
+    what = {"npz": "an npz output", "hdf5": "an HDF5 output", "vtk": "a ParaView collection"}
+    no = f"is not {what[fmt]} of fastparticles"
+    try:
+        if fmt == "npz":
+            import zipfile
+            with zipfile.ZipFile(path) as z:
+                names = z.namelist()
+            members = {n[:-4] for n in names if n.endswith(".npy")}
+            if len(members) != len(names) or not _NPZ_NEEDS <= members <= _NPZ_MAY:
+                return no
+            with np.load(path, allow_pickle=False) as d:
+                return None if _json_object(str(d["meta"])) else no
+        if fmt == "hdf5":
+            h5py = need("h5py", "hdf5", "--format hdf5")
+            with h5py.File(path, "r") as f:
+                keys = set(f.keys())
+                ok = (_H5_NEEDS <= keys <= _H5_MAY
+                      and _json_object(f.attrs.get("meta", None)))
+            return None if ok else no
+        root = ET.parse(path).getroot()
+        return None if (root.tag == "VTKFile" and root.get("type") == "Collection") else no
+    except MissingExtra:
+        raise
+    except Exception:  # not a zip, not HDF5, not XML, unreadable: not ours
+        return no
+
+
+def _our_meta(path):
+    """Whether ``path`` is the ``meta.json`` of a vtk output: a regular file
+    holding a JSON object with the list ``frame_times`` (which every vtk
+    writer writes)."""
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return False
+        with open(path) as fh:
+            meta = json.load(fh)
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and isinstance(meta.get("frame_times"), list)
 
 
 def _check_vtk_target(path, force):
@@ -188,6 +269,10 @@ def _check_vtk_target(path, force):
         raise OutputRefused(f"--out {path}: is a directory; --out names the .pvd index to "
                             f"write, e.g. {os.path.join(path, 'run.pvd')}")
     existing = [p for p in (path, frames) if os.path.lexists(p)]
+    if path in existing and force:
+        why = _not_ours(path, "vtk")
+        if why:
+            raise OutputRefused(_refused_even_with_force(path, why))
     if frames in existing:
         if os.path.islink(frames) or not os.path.isdir(frames):
             raise OutputRefused(f"--out {path}: its frames folder {frames} exists and is not a "
@@ -198,6 +283,10 @@ def _check_vtk_target(path, force):
                                 f"fastparticles did not write ({', '.join(foreign[:3])}"
                                 f"{', ...' if len(foreign) > 3 else ''}); it is not replaced, "
                                 "even with --force: choose another --out")
+        if force and not os.path.isfile(os.path.join(frames, "meta.json")):
+            raise OutputRefused(_refused_even_with_force(
+                path, f"its frames folder {frames} holds no output of fastparticles "
+                      "(no meta.json)"))
     if existing and not force:
         what = "" if existing[0] == path else f" (its frames folder {frames})"
         raise OutputRefused(f"--out {path}: exists{what}; pass --force to replace it, or "
@@ -502,6 +591,8 @@ class _Writer:
 
     def _publish(self):
         if self.force:
+            if not os.path.isdir(self.path) and _not_ours(self.path, self.fmt):
+                self._appeared()  # not ours (any more): kept
             os.replace(self.tmp, self.path)
             self.tmp = None
             return
@@ -727,7 +818,8 @@ class _Vtk(_Writer):
             ours = _vtk_names(self.stem)
             for name in os.listdir(old):
                 p = os.path.join(old, name)
-                if ours(name) and os.path.isfile(p) and not os.path.islink(p):
+                if (ours(name) and os.path.isfile(p) and not os.path.islink(p)
+                        and (name != "meta.json" or _our_meta(p))):
                     os.remove(p)
             try:
                 os.rmdir(old)
