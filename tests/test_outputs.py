@@ -716,3 +716,32 @@ def test_vtk_force_keeps_a_users_meta_json_index_and_empty_folder(tmp_path):
     write("vtk", tmp_path / "d.pvd", k=3)  # our own output is still replaced
     write("vtk", tmp_path / "d.pvd", k=2, force=True)
     assert len(outputs.load(tmp_path / "d.pvd").t) == 2
+
+
+def test_vtk_frames_outside_the_frames_folder_are_not_read(tmp_path):
+    p = tmp_path / "a.pvd"
+    write("vtk", p, k=2)
+    secret = tmp_path / "secret"
+    secret.mkdir()
+    os.replace(tmp_path / "a" / "a_00001.vtu", secret / "s.vtu")
+    os.symlink(secret / "s.vtu", tmp_path / "a" / "a_00001.vtu")  # a link out of the folder
+    with pytest.raises(ValueError, match=r"a_00001\.vtu'? is outside the output's folder"):
+        outputs.load(p)
+    # an entry beside the frames folder, not in it (no '..' needed)
+    os.replace(secret / "s.vtu", tmp_path / "beside.vtu")
+    os.remove(tmp_path / "a" / "a_00001.vtu")
+    p.write_text(p.read_text().replace("a/a_00001.vtu", "beside.vtu"))
+    with pytest.raises(ValueError, match="'beside.vtu' is outside the output's folder"):
+        outputs.load(p)
+    from fastparticles.render import render
+    with pytest.raises(ValueError, match="beside.vtu"):
+        render(p, tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_vtk_loads_through_a_linked_index_and_frames_folder(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    t, _, _ = write("vtk", real / "a.pvd", k=3)
+    (tmp_path / "l.pvd").symlink_to(real / "a.pvd")
+    np.testing.assert_array_equal(outputs.load(tmp_path / "l.pvd").t, t)

@@ -886,10 +886,12 @@ def load(path):
         if len(pvd) != 1:
             raise ValueError(f"{path}: expected one .pvd index in the directory, found "
                              f"{len(pvd)}")
-        return _load_pvd(os.path.join(path, pvd[0]), os.path.join(path, "meta.json"))
+        return _load_pvd(os.path.join(path, pvd[0]), os.path.join(path, "meta.json"), path)
     fmt = format_for(path)
     if fmt == "vtk":
-        return _load_pvd(path, os.path.join(frames_dir(path), "meta.json"))
+        index = os.path.realpath(path)  # its frames are beside the index itself
+        return _load_pvd(index, os.path.join(frames_dir(index), "meta.json"),
+                         frames_dir(index))
     if fmt == "npz":
         with np.load(path) as d:
             return Result(d["t"], d["x"], d["v"] if "v" in d else None,
@@ -905,16 +907,23 @@ def load(path):
                       f["energy"][:k] if "energy" in f else None)
 
 
-def _load_pvd(index, meta_file):
+def _load_pvd(index, meta_file, folder):
+    """Read the frames the ``.pvd`` ``index`` names; each must lie in
+    ``folder`` once links are resolved (ValueError otherwise)."""
     meshio = need("meshio", "vtk", "reading a VTK output")
     base = os.path.dirname(os.path.abspath(index))
+    folder = os.path.realpath(folder)
     sets = ET.parse(index).getroot().iter("DataSet")
     t, x, v, springs = [], [], [], np.zeros((0, 2), np.int64)
     for ds in sets:
         name = ds.get("file") or ""
         if os.path.isabs(name) or ".." in re.split(r"[/\\]", name):
             raise ValueError(f"{index}: the frame {name!r} is outside the output's folder")
-        mesh = meshio.read(os.path.join(base, name))
+        real = os.path.realpath(os.path.join(base, name))
+        if os.path.commonpath([real, folder]) != folder:  # e.g. through a symbolic link
+            raise ValueError(f"{index}: the frame {name!r} is outside the output's folder "
+                             f"{folder} (it resolves to {real}); not read")
+        mesh = meshio.read(real)
         t.append(float(ds.get("timestep")))
         x.append(mesh.points)
         if "velocity" in mesh.point_data:
