@@ -3,9 +3,10 @@
 What an output path is promised (see docs/reliability.md):
 
 * An existing output is refused before the run starts unless ``force`` is
-  given; something that is not an output (a directory where a file goes, a
-  directory with files fastparticles did not write) is refused even then.
-  Nothing the run did not create is ever deleted or replaced.
+  given; something that is not an output fastparticles wrote (a directory
+  where a file goes, a link, a device, a user's file, a directory with files
+  fastparticles did not write) is refused even then.  Nothing but an output
+  of fastparticles is ever deleted or replaced.
 * Every writer builds its output under a name of its own beside ``PATH``
   (``PATH.partial-<pid>-<random>``, see :attr:`_Writer.tmp`) and moves it to
   ``PATH`` only when the run has finished, so a failed or interrupted run
@@ -14,7 +15,9 @@ What an output path is promised (see docs/reliability.md):
   own writer can know it is abandoned.
 * One writer at a time per output: a lock beside it (``.<name>.lock``, an
   ``fcntl.flock`` that dies with its process) makes a second writer fail at
-  its start with :class:`OutputRefused`.  Without ``force``, an output that
+  its start with :class:`OutputRefused`.  The lock file is never opened
+  through a link, nor written or removed unless it is a lock file (see
+  :class:`_Lock`).  Without ``force``, an output that
   appears under ``PATH`` meanwhile (written by something else) is kept, and
   the run's frames stay in its partial, named in the error.
 * A write that fails (disk full, I/O error) removes the partial and raises
