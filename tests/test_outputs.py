@@ -562,3 +562,186 @@ def test_vtk_force_keeps_the_old_output_when_the_new_one_cannot_move_in(tmp_path
     assert len(outputs.load(p).t) == 3  # the old output, whole, where it was
     assert str(e.value).endswith(partial) and os.path.isdir(partial)
     assert sorted(os.listdir(tmp_path)) == sorted(["a", "a.pvd", os.path.basename(partial)])
+
+
+# -- the lock file beside an output --------------------------------------------------
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_a_symlink_under_the_lock_name_is_refused_and_its_target_kept(tmp_path, fmt, suffix):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    lockname = tmp_path / f".a{suffix}.lock"
+    lockname.symlink_to(victim)
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        write(fmt, tmp_path / ("a" + suffix))
+    assert victim.read_text() == "precious" and os.path.islink(lockname)
+    assert sorted(os.listdir(tmp_path)) == sorted(["victim.txt", lockname.name])
+    dangling = tmp_path / ".b.npz.lock"  # a link to nothing is not created through either
+    dangling.symlink_to(tmp_path / "made.txt")
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        write("npz", tmp_path / "b.npz")
+    assert not (tmp_path / "made.txt").exists()
+
+
+def test_a_users_file_under_the_lock_name_is_neither_truncated_nor_removed(tmp_path):
+    user = tmp_path / ".a.npz.lock"
+    user.write_text("precious\n")
+    with pytest.raises(outputs.OutputRefused, match="is not a fastparticles lock file"):
+        write("npz", tmp_path / "a.npz")
+    assert user.read_text() == "precious\n"
+    # a hard link to a user's file, even one that reads like a pid, is not ours either
+    (tmp_path / "digits.txt").write_text("123\n")
+    os.link(tmp_path / "digits.txt", tmp_path / ".b.npz.lock")
+    with pytest.raises(outputs.OutputRefused, match="has other links"):
+        write("npz", tmp_path / "b.npz")
+    assert (tmp_path / "digits.txt").read_text() == "123\n"
+    os.mkfifo(tmp_path / ".c.npz.lock")
+    with pytest.raises(outputs.OutputRefused, match="is not a regular file"):
+        write("npz", tmp_path / "c.npz")
+    assert sorted(os.listdir(tmp_path)) == [".a.npz.lock", ".b.npz.lock", ".c.npz.lock",
+                                            "digits.txt"]
+
+
+def test_a_lock_file_left_by_a_killed_run_is_reused_and_removed(tmp_path):
+    for text in ("", "4242\n", "fastparticles lock, pid 4242\n"):
+        (tmp_path / ".a.npz.lock").write_text(text)
+        write("npz", tmp_path / "a.npz", force=bool(text))
+        assert sorted(os.listdir(tmp_path)) == ["a.npz"]
+
+
+def test_the_lock_file_names_its_holder(tmp_path):
+    p = tmp_path / "a.npz"
+    with outputs.lock(p, "busy"):
+        assert (tmp_path / ".a.npz.lock").read_text() == f"fastparticles lock, pid {os.getpid()}\n"
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_batch_lock_that_is_a_users_file_is_refused(tmp_path):
+    from fastparticles import batch
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (out / ".fastparticles-batch.lock").symlink_to(victim)
+    (tmp_path / "s.toml").write_text(SCENE)
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        batch.batch([str(tmp_path / "s.toml")], str(out), "npz", 1, None, False, {})
+    assert victim.read_text() == "precious"
+    assert os.listdir(out) == [".fastparticles-batch.lock"]
+
+
+def test_a_full_disk_when_the_lock_is_taken_is_refused_and_leaves_no_lock(tmp_path,
+                                                                          monkeypatch):
+    def full(fd, data):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(outputs.os, "write", full)
+    with pytest.raises(outputs.OutputRefused, match="No space left on device"):
+        write("npz", tmp_path / "a.npz")
+    monkeypatch.undo()
+    assert os.listdir(tmp_path) == []
+
+
+# -- --force replaces only what fastparticles wrote ----------------------------------------
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_force_does_not_replace_a_users_file(tmp_path, fmt, suffix):
+    p = tmp_path / ("user" + suffix)
+    p.write_text("precious")
+    with pytest.raises(outputs.OutputRefused, match="--force replaces only an output that "
+                                                    "fastparticles wrote"):
+        write(fmt, p, force=True)
+    assert p.read_text() == "precious" and os.listdir(tmp_path) == [p.name]
+
+
+def test_force_does_not_replace_other_npz_or_hdf5_files(tmp_path):
+    other = tmp_path / "other.npz"
+    np.savez(other, t=np.zeros(2), x=np.zeros((2, N, 3)), weights=np.ones(3))  # not ours
+    np.savez(tmp_path / "nometa.npz", t=np.zeros(2), x=np.zeros((2, N, 3)))
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f["t"], f["x"] = np.zeros(2), np.zeros((2, N, 3))  # no meta attribute
+    before = tree(tmp_path)
+    for name in ("other.npz", "nometa.npz", "other.h5"):
+        with pytest.raises(outputs.OutputRefused, match="is not an? (npz|HDF5) output of "
+                                                        "fastparticles"):
+            write(outputs.format_for(name), tmp_path / name, force=True)
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("fmt, suffix", FORMAT_SUFFIX)
+def test_force_does_not_replace_a_fifo_or_a_symlink(tmp_path, fmt, suffix):
+    fifo = tmp_path / ("fifo" + suffix)
+    os.mkfifo(fifo)
+    with pytest.raises(outputs.OutputRefused, match="is not a regular file"):
+        write(fmt, fifo, force=True)
+    ours = tmp_path / "ours"
+    ours.mkdir()
+    write(fmt, ours / ("a" + suffix), k=3)  # an output of ours, behind a link
+    link = tmp_path / ("link" + suffix)
+    link.symlink_to(ours / ("a" + suffix))
+    with pytest.raises(outputs.OutputRefused, match="is a symbolic link"):
+        write(fmt, link, force=True)
+    assert os.path.islink(link) and len(outputs.load(ours / ("a" + suffix)).t) == 3
+    import stat
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    assert sorted(os.listdir(tmp_path)) == sorted([fifo.name, "ours", link.name])
+
+
+def test_force_checks_again_before_the_output_moves_in(tmp_path):
+    p = tmp_path / "a.npz"
+    write("npz", p, k=3)
+    t, x, _ = frames()
+    w = outputs.open_writer("npz", p, N, np.float64, force=True)
+    w.write(t[0], x[0])
+    p.unlink()
+    p.write_text("the user's, meanwhile")
+    with pytest.raises(outputs.OutputError, match="appeared while the run wrote it") as e:
+        w.commit()
+    assert p.read_text() == "the user's, meanwhile"
+    kept = str(e.value).rsplit(" at ", 1)[1]
+    with np.load(kept) as d:
+        np.testing.assert_array_equal(d["x"], x[:1])
+
+
+def test_vtk_force_keeps_a_users_meta_json_index_and_empty_folder(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "meta.json").write_text('{"mine": 1}')  # not a vtk output's meta.json
+    (tmp_path / "b").mkdir()  # an empty folder of the user's
+    (tmp_path / "c.pvd").write_text("my notes")  # a user's file where an index goes
+    before = tree(tmp_path)
+    with pytest.raises(outputs.OutputRefused, match="meta.json"):
+        write("vtk", tmp_path / "a.pvd", force=True)
+    with pytest.raises(outputs.OutputRefused, match="holds no output of fastparticles"):
+        write("vtk", tmp_path / "b.pvd", force=True)
+    with pytest.raises(outputs.OutputRefused, match="is not a ParaView collection"):
+        write("vtk", tmp_path / "c.pvd", force=True)
+    assert tree(tmp_path) == before
+    write("vtk", tmp_path / "d.pvd", k=3)  # our own output is still replaced
+    write("vtk", tmp_path / "d.pvd", k=2, force=True)
+    assert len(outputs.load(tmp_path / "d.pvd").t) == 2
+
+
+def test_vtk_frames_outside_the_frames_folder_are_not_read(tmp_path):
+    p = tmp_path / "a.pvd"
+    write("vtk", p, k=2)
+    secret = tmp_path / "secret"
+    secret.mkdir()
+    os.replace(tmp_path / "a" / "a_00001.vtu", secret / "s.vtu")
+    os.symlink(secret / "s.vtu", tmp_path / "a" / "a_00001.vtu")  # a link out of the folder
+    with pytest.raises(ValueError, match=r"a_00001\.vtu'? is outside the output's folder"):
+        outputs.load(p)
+    # an entry beside the frames folder, not in it (no '..' needed)
+    os.replace(secret / "s.vtu", tmp_path / "beside.vtu")
+    os.remove(tmp_path / "a" / "a_00001.vtu")
+    p.write_text(p.read_text().replace("a/a_00001.vtu", "beside.vtu"))
+    with pytest.raises(ValueError, match="'beside.vtu' is outside the output's folder"):
+        outputs.load(p)
+    from fastparticles.render import render
+    with pytest.raises(ValueError, match="beside.vtu"):
+        render(p, tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_vtk_loads_through_a_linked_index_and_frames_folder(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    t, _, _ = write("vtk", real / "a.pvd", k=3)
+    (tmp_path / "l.pvd").symlink_to(real / "a.pvd")
+    np.testing.assert_array_equal(outputs.load(tmp_path / "l.pvd").t, t)

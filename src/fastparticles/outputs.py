@@ -3,9 +3,10 @@
 What an output path is promised (see docs/reliability.md):
 
 * An existing output is refused before the run starts unless ``force`` is
-  given; something that is not an output (a directory where a file goes, a
-  directory with files fastparticles did not write) is refused even then.
-  Nothing the run did not create is ever deleted or replaced.
+  given; something that is not an output fastparticles wrote (a directory
+  where a file goes, a link, a device, a user's file, a directory with files
+  fastparticles did not write) is refused even then.  Nothing but an output
+  of fastparticles is ever deleted or replaced.
 * Every writer builds its output under a name of its own beside ``PATH``
   (``PATH.partial-<pid>-<random>``, see :attr:`_Writer.tmp`) and moves it to
   ``PATH`` only when the run has finished, so a failed or interrupted run
@@ -14,7 +15,9 @@ What an output path is promised (see docs/reliability.md):
   own writer can know it is abandoned.
 * One writer at a time per output: a lock beside it (``.<name>.lock``, an
   ``fcntl.flock`` that dies with its process) makes a second writer fail at
-  its start with :class:`OutputRefused`.  Without ``force``, an output that
+  its start with :class:`OutputRefused`.  The lock file is never opened
+  through a link, nor written or removed unless it is a lock file (see
+  :class:`_Lock`).  Without ``force``, an output that
   appears under ``PATH`` meanwhile (written by something else) is kept, and
   the run's frames stay in its partial, named in the error.
 * A write that fails (disk full, I/O error) removes the partial and raises
@@ -47,6 +50,7 @@ import json
 import os
 import re
 import shutil
+import stat
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -150,7 +154,8 @@ def _foreign_files(path, stem):
     ours = _vtk_names(stem)
     return sorted(n for n in os.listdir(path)
                   if not ours(n) or not os.path.isfile(os.path.join(path, n))
-                  or os.path.islink(os.path.join(path, n)))
+                  or os.path.islink(os.path.join(path, n))
+                  or (n == "meta.json" and not _our_meta(os.path.join(path, n))))
 
 
 def check_target(path, fmt, force=False):
@@ -179,6 +184,86 @@ def check_target(path, fmt, force=False):
     if not force:
         raise OutputRefused(f"--out {path}: exists; pass --force to replace it, or choose "
                             "another --out")
+    why = _not_ours(path, fmt)
+    if why:
+        raise OutputRefused(_refused_even_with_force(path, why))
+
+
+def _refused_even_with_force(path, why):
+    return (f"--out {path}: {why}; --force replaces only an output that fastparticles "
+            "wrote: remove it yourself or choose another --out")
+
+
+#: The members of an npz output: those it always has, and all it may have.
+_NPZ_NEEDS, _NPZ_MAY = {"t", "x", "meta"}, {"t", "x", "v", "energy", "springs", "meta"}
+#: The datasets of an HDF5 output (and its attribute ``meta``).
+_H5_NEEDS, _H5_MAY = {"t", "x"}, {"t", "x", "v", "energy", "springs"}
+
+
+def _json_object(text):
+    try:
+        return isinstance(json.loads(text), dict)
+    except (TypeError, ValueError):
+        return False
+
+
+def _not_ours(path, fmt):
+    """Why the existing ``path`` is not a ``fmt`` output that fastparticles
+    wrote (a str), or None if it is one.  Only reads ``path``, and only a
+    regular file: a link, device or FIFO is never opened.
+
+    An npz output is a zip of ``.npy`` members, ``t``, ``x`` and ``meta`` (a
+    JSON object) and no others than ``v``, ``energy``, ``springs``; an HDF5
+    output has the datasets ``t`` and ``x``, no others than those, and the
+    attribute ``meta`` (a JSON object); a vtk index is a VTK collection.
+    """
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symbolic link"
+    if not stat.S_ISREG(st.st_mode):
+        return "is not a regular file"
+    what = {"npz": "an npz output", "hdf5": "an HDF5 output", "vtk": "a ParaView collection"}
+    no = f"is not {what[fmt]} of fastparticles"
+    try:
+        if fmt == "npz":
+            import zipfile
+            with zipfile.ZipFile(path) as z:
+                names = z.namelist()
+            members = {n[:-4] for n in names if n.endswith(".npy")}
+            if len(members) != len(names) or not _NPZ_NEEDS <= members <= _NPZ_MAY:
+                return no
+            with np.load(path, allow_pickle=False) as d:
+                return None if _json_object(str(d["meta"])) else no
+        if fmt == "hdf5":
+            h5py = need("h5py", "hdf5", "--format hdf5")
+            with h5py.File(path, "r") as f:
+                keys = set(f.keys())
+                ok = (_H5_NEEDS <= keys <= _H5_MAY
+                      and _json_object(f.attrs.get("meta", None)))
+            return None if ok else no
+        root = ET.parse(path).getroot()
+        return None if (root.tag == "VTKFile" and root.get("type") == "Collection") else no
+    except MissingExtra:
+        raise
+    except Exception:  # not a zip, not HDF5, not XML, unreadable: not ours
+        return no
+
+
+def _our_meta(path):
+    """Whether ``path`` is the ``meta.json`` of a vtk output: a regular file
+    holding a JSON object with the list ``frame_times`` (which every vtk
+    writer writes)."""
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return False
+        with open(path) as fh:
+            meta = json.load(fh)
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and isinstance(meta.get("frame_times"), list)
 
 
 def _check_vtk_target(path, force):
@@ -187,6 +272,10 @@ def _check_vtk_target(path, force):
         raise OutputRefused(f"--out {path}: is a directory; --out names the .pvd index to "
                             f"write, e.g. {os.path.join(path, 'run.pvd')}")
     existing = [p for p in (path, frames) if os.path.lexists(p)]
+    if path in existing and force:
+        why = _not_ours(path, "vtk")
+        if why:
+            raise OutputRefused(_refused_even_with_force(path, why))
     if frames in existing:
         if os.path.islink(frames) or not os.path.isdir(frames):
             raise OutputRefused(f"--out {path}: its frames folder {frames} exists and is not a "
@@ -197,6 +286,10 @@ def _check_vtk_target(path, force):
                                 f"fastparticles did not write ({', '.join(foreign[:3])}"
                                 f"{', ...' if len(foreign) > 3 else ''}); it is not replaced, "
                                 "even with --force: choose another --out")
+        if force and not os.path.isfile(os.path.join(frames, "meta.json")):
+            raise OutputRefused(_refused_even_with_force(
+                path, f"its frames folder {frames} holds no output of fastparticles "
+                      "(no meta.json)"))
     if existing and not force:
         what = "" if existing[0] == path else f" (its frames folder {frames})"
         raise OutputRefused(f"--out {path}: exists{what}; pass --force to replace it, or "
@@ -245,46 +338,109 @@ class _Lock:
     """An exclusive ``flock`` on ``name``, held until :meth:`release`; the
     kernel drops it when the process dies, so a killed run never blocks the
     next one.  ``busy`` is the message of the :class:`OutputRefused` raised
-    when another process holds it."""
+    when another process holds it.
+
+    The lock file is never reached through a symbolic link, and a file under
+    ``name`` is written, truncated or removed only when it is a lock file:
+    one this process creates, or a regular file, with no other link, that is
+    empty or holds a lock file's text (:data:`_LOCK_TEXT`, left by a run that
+    was killed).  Anything else under ``name`` is refused, untouched.
+    """
 
     def __init__(self, name, busy):
         self.name, self.fd = name, None
         if fcntl is None:
             return
+        flags = os.O_RDWR | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOFOLLOW", 0)
         while True:
-            try:
-                fd = os.open(name, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
-            except OSError as e:
-                raise OutputRefused(f"cannot create {name}: {_why(e)}") from None
+            fd = self._open(flags)
+            if fd is None:
+                continue  # removed between two calls: try again
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as e:
-                holder = os.read(fd, 32).decode("ascii", "replace").strip()
+                holder = _LOCK_TEXT.match(os.pread(fd, 64, 0).decode("ascii", "replace"))
                 os.close(fd)
                 if e.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-                    raise OutputRefused(busy + (f" (pid {holder})" if holder.isdigit() else "")) \
-                        from None
+                    raise OutputRefused(busy + (f" (pid {holder.group(1)})"
+                                                if holder and holder.group(1) else "")) from None
                 raise OutputRefused(f"cannot lock {name}: {_why(e)}") from None
             # The holder before us removes the file when it is done: a lock on
             # that removed file would not exclude a third process, so retry.
-            try:
-                now = os.stat(name)
-            except FileNotFoundError:
-                now = None
-            st = os.fstat(fd)
-            if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
+            if self._same(fd):
                 break
             os.close(fd)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
+        try:
+            text = os.pread(fd, 64, 0).decode("ascii", "replace")
+            if not _LOCK_TEXT.match(text):  # not a lock file (the holder checked too)
+                raise OutputRefused(self._foreign("is not a fastparticles lock file"))
+            os.ftruncate(fd, 0)
+            os.write(fd, f"fastparticles lock, pid {os.getpid()}\n".encode())
+        except OSError as e:  # a full disk: no run can start here
+            self.fd = fd
+            self.release()
+            raise OutputRefused(f"cannot write {name}: {_why(e)}") from None
+        except BaseException:
+            os.close(fd)
+            raise
         self.fd = fd
+
+    def _foreign(self, what):
+        return (f"{self.name} {what}; fastparticles keeps its lock there and does not touch "
+                "it: remove or rename it yourself, or choose another --out")
+
+    def _open(self, flags):
+        """A descriptor of the lock file (created if missing), or None if it
+        vanished meanwhile; OutputRefused for anything but a lock file."""
+        try:
+            return os.open(self.name, flags | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            pass
+        except OSError as e:
+            raise OutputRefused(f"cannot create {self.name}: {_why(e)}") from None
+        try:
+            st = os.lstat(self.name)
+        except FileNotFoundError:
+            return None
+        if stat.S_ISLNK(st.st_mode):
+            raise OutputRefused(self._foreign("is a symbolic link"))
+        if not stat.S_ISREG(st.st_mode):
+            raise OutputRefused(self._foreign("is not a regular file"))
+        try:  # O_NONBLOCK: a FIFO swapped in since the lstat does not hang us
+            fd = os.open(self.name, flags | getattr(os, "O_NONBLOCK", 0))
+        except FileNotFoundError:
+            return None
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise OutputRefused(self._foreign("is a symbolic link")) from None
+            raise OutputRefused(f"cannot open {self.name}: {_why(e)}") from None
+        st = os.fstat(fd)
+        why = ("is not a regular file" if not stat.S_ISREG(st.st_mode) else
+               "has other links" if st.st_nlink != 1 else
+               "is not a fastparticles lock file"
+               if not _LOCK_TEXT.match(os.pread(fd, 64, 0).decode("ascii", "replace"))
+               else None)
+        if why:
+            os.close(fd)
+            raise OutputRefused(self._foreign(why))
+        return fd
+
+    def _same(self, fd):
+        """Whether ``fd`` is still the file under the lock's name."""
+        try:
+            now = os.lstat(self.name)
+        except OSError:
+            return False
+        st = os.fstat(fd)
+        return (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino)
 
     def release(self):
         if self.fd is not None:
-            try:  # unlink while holding it: see __init__
-                os.unlink(self.name)
-            except OSError:
-                pass
+            if self._same(self.fd):  # unlink while holding it (see __init__), and
+                try:                 # only the file we hold, not one put there since
+                    os.unlink(self.name)
+                except OSError:
+                    pass
             os.close(self.fd)
             self.fd = None
 
@@ -294,6 +450,11 @@ class _Lock:
     def __exit__(self, *exc):
         self.release()
         return False
+
+
+#: The text of a lock file: empty (just created), this version's pid line, or
+#: an earlier version's bare pid.
+_LOCK_TEXT = re.compile(r"(?:(?:fastparticles lock, pid )?(\d{1,10})\n)?\Z")
 
 
 def lock(path, busy):
@@ -433,6 +594,8 @@ class _Writer:
 
     def _publish(self):
         if self.force:
+            if not os.path.isdir(self.path) and _not_ours(self.path, self.fmt):
+                self._appeared()  # not ours (any more): kept
             os.replace(self.tmp, self.path)
             self.tmp = None
             return
@@ -658,7 +821,8 @@ class _Vtk(_Writer):
             ours = _vtk_names(self.stem)
             for name in os.listdir(old):
                 p = os.path.join(old, name)
-                if ours(name) and os.path.isfile(p) and not os.path.islink(p):
+                if (ours(name) and os.path.isfile(p) and not os.path.islink(p)
+                        and (name != "meta.json" or _our_meta(p))):
                     os.remove(p)
             try:
                 os.rmdir(old)
@@ -725,10 +889,12 @@ def load(path):
         if len(pvd) != 1:
             raise ValueError(f"{path}: expected one .pvd index in the directory, found "
                              f"{len(pvd)}")
-        return _load_pvd(os.path.join(path, pvd[0]), os.path.join(path, "meta.json"))
+        return _load_pvd(os.path.join(path, pvd[0]), os.path.join(path, "meta.json"), path)
     fmt = format_for(path)
     if fmt == "vtk":
-        return _load_pvd(path, os.path.join(frames_dir(path), "meta.json"))
+        index = os.path.realpath(path)  # its frames are beside the index itself
+        return _load_pvd(index, os.path.join(frames_dir(index), "meta.json"),
+                         frames_dir(index))
     if fmt == "npz":
         with np.load(path) as d:
             return Result(d["t"], d["x"], d["v"] if "v" in d else None,
@@ -744,16 +910,23 @@ def load(path):
                       f["energy"][:k] if "energy" in f else None)
 
 
-def _load_pvd(index, meta_file):
+def _load_pvd(index, meta_file, folder):
+    """Read the frames the ``.pvd`` ``index`` names; each must lie in
+    ``folder`` once links are resolved (ValueError otherwise)."""
     meshio = need("meshio", "vtk", "reading a VTK output")
     base = os.path.dirname(os.path.abspath(index))
+    folder = os.path.realpath(folder)
     sets = ET.parse(index).getroot().iter("DataSet")
     t, x, v, springs = [], [], [], np.zeros((0, 2), np.int64)
     for ds in sets:
         name = ds.get("file") or ""
         if os.path.isabs(name) or ".." in re.split(r"[/\\]", name):
             raise ValueError(f"{index}: the frame {name!r} is outside the output's folder")
-        mesh = meshio.read(os.path.join(base, name))
+        real = os.path.realpath(os.path.join(base, name))
+        if os.path.commonpath([real, folder]) != folder:  # e.g. through a symbolic link
+            raise ValueError(f"{index}: the frame {name!r} is outside the output's folder "
+                             f"{folder} (it resolves to {real}); not read")
+        mesh = meshio.read(real)
         t.append(float(ds.get("timestep")))
         x.append(mesh.points)
         if "velocity" in mesh.point_data:
