@@ -152,6 +152,23 @@ def test_bad_fastparticles_threads_is_a_clear_error(bad):
     assert "ValueError: FASTPARTICLES_THREADS" in res.stderr
 
 
+@pytest.mark.parametrize("how", ["-m", "script"])
+def test_bad_fastparticles_threads_on_the_command_line_is_one_line(how):
+    e = {k: v for k, v in os.environ.items() if k not in CLEAN}
+    e["FASTPARTICLES_THREADS"] = "abc"
+    if how == "-m":
+        cmd = [sys.executable, "-m", "fastparticles", "info"]
+    else:  # what the console script runs: argv[0] named fastparticles
+        cmd = [sys.executable, "-c", "import sys; sys.argv[0] = '/usr/bin/fastparticles'; "
+               "import fastparticles.cli; fastparticles.cli.main()", "info"]
+    res = subprocess.run(cmd, env=e, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2
+    assert "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines() == [
+        "fastparticles: FASTPARTICLES_THREADS='abc': must be a whole number of threads, at "
+        "least 1 (unset it for the default: the cores available to the process)"]
+
+
 def test_wait_policy_filled_in_only_when_unset():
     info, out = probe()
     assert info["env_wait"] == "PASSIVE" == info["wait_policy"]

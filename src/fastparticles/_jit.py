@@ -72,6 +72,18 @@ def _wait_policy_default():
     os.environ["OMP_WAIT_POLICY"] = ENV_SET["OMP_WAIT_POLICY"] = "PASSIVE"
 
 
+def _bad_setting(message):
+    """A bad environment setting: a ValueError for ``import fastparticles``;
+    on the command line (the ``fastparticles`` script, ``python -m
+    fastparticles``: ``sys.argv[0]`` is ``-m`` while the package loads) one
+    line and exit status 2, like any other bad option, not a traceback."""
+    arg0 = sys.argv[0] if sys.argv else ""
+    if arg0 == "-m" or os.path.basename(arg0) == "fastparticles":
+        sys.stderr.write(f"fastparticles: {message}\n")
+        raise SystemExit(2)
+    raise ValueError(message)
+
+
 def _threads_wanted():
     text = os.environ.get("FASTPARTICLES_THREADS", "").strip()
     if not text:
@@ -81,9 +93,9 @@ def _threads_wanted():
     except ValueError:
         n = 0
     if n < 1:
-        raise ValueError(f"FASTPARTICLES_THREADS={text!r}: must be a whole number of "
-                         "threads, at least 1 (unset it for the default: the cores "
-                         "available to the process)")
+        _bad_setting(f"FASTPARTICLES_THREADS={text!r}: must be a whole number of "
+                     "threads, at least 1 (unset it for the default: the cores "
+                     "available to the process)")
     return n
 
 
@@ -106,9 +118,9 @@ if _THREADS is not None and "NUMBA_NUM_THREADS" not in ENV_SET:
     # The pool was sized by NUMBA_NUM_THREADS or by an earlier import of numba:
     # use part of it (for kernels launched from this Python thread).
     if _THREADS > numba.config.NUMBA_NUM_THREADS:
-        raise ValueError(f"FASTPARTICLES_THREADS={_THREADS} is more than Numba's pool of "
-                         f"{numba.config.NUMBA_NUM_THREADS} threads (NUMBA_NUM_THREADS); "
-                         "lower it, or raise NUMBA_NUM_THREADS")
+        _bad_setting(f"FASTPARTICLES_THREADS={_THREADS} is more than Numba's pool of "
+                     f"{numba.config.NUMBA_NUM_THREADS} threads (NUMBA_NUM_THREADS); "
+                     "lower it, or raise NUMBA_NUM_THREADS")
     numba.set_num_threads(_THREADS)
 
 #: Options shared by every kernel.  No ``fastmath``: it lets LLVM assume no
