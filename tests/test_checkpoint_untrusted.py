@@ -335,6 +335,16 @@ def test_fifo_is_refused_not_waited_on(tmp_path):
     assert isinstance(got[0], ValueError) and str(fifo) in str(got[0])
 
 
+@pytest.mark.parametrize("special, what", [("dir", "a directory"), ("/dev/null", "a FIFO, device")])
+def test_a_directory_or_device_is_refused_naming_the_path(tmp_path, special, what):
+    path = tmp_path if special == "dir" else Path(special)
+    if not path.exists():
+        pytest.skip(f"no {special} here")
+    with pytest.raises(ValueError) as e:
+        fp.Scene.load(path)
+    assert str(e.value).startswith(f"{path}: not a regular file ({what}")
+
+
 def _catch(fn, *args):
     try:
         fn(*args)

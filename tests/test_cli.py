@@ -302,3 +302,16 @@ def test_a_very_short_run_prints_no_nan_rate(chain):
     assert len(rate) == 1 and "n/a" in rate[0] and "nan" not in r.stdout
     r = cli("run", chain, "--steps", 0)
     assert r.returncode == 0 and "nan" not in r.stdout, r.stdout + r.stderr
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_scene_file_that_is_a_fifo_ends_every_command(tmp_path):
+    fifo = tmp_path / "scene.fifo"
+    os.mkfifo(fifo)
+    for args in (["run", fifo, "--out", tmp_path / "f.npz"], ["validate", fifo]):
+        r = cli(*args, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert f"{fifo}: not a regular file (a FIFO)" in r.stderr
+    r = cli("batch", fifo, "--out", tmp_path / "out", timeout=120)
+    assert r.returncode == 1 and "invalid" in r.stdout and "not a regular file" in r.stdout
+    assert not (tmp_path / "f.npz").exists()

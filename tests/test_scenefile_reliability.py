@@ -102,6 +102,55 @@ def test_scene_file_too_large(tmp_path, monkeypatch):
         scenefile.load(path)
 
 
+# -- the scene file itself: only a regular file is read ------------------------------
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_scene_file_that_is_a_fifo_is_refused_without_blocking(tmp_path):
+    path, out = tmp_path / "scene.fifo", []
+    os.mkfifo(path)
+
+    def go():
+        try:
+            scenefile.load(path)
+        except SceneFileError as e:
+            out.append(str(e))
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(20)
+    if t.is_alive():  # let the blocked reader go (a writer opens and closes the FIFO)
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+    assert out and out[0].startswith(f"{path}: not a regular file"), out
+
+
+@pytest.mark.parametrize("special, what", [("/dev/zero", "device"), ("/dev/null", "device")])
+def test_a_device_is_refused_before_reading_it(special, what, monkeypatch):
+    if not os.path.exists(special):
+        pytest.skip(f"no {special} here")
+    read = []
+    monkeypatch.setattr(os, "read", lambda fd, n: read.append(n) or b"")
+    with pytest.raises(SceneFileError, match=f"^{special}: not a regular file .*{what}"):
+        scenefile.load(special)
+    assert read == []  # refused from fstat, nothing read
+
+
+def test_a_directory_is_refused_naming_the_path(tmp_path):
+    with pytest.raises(SceneFileError, match=f"^{tmp_path}: not a regular file \\(a directory"):
+        scenefile.load(tmp_path)
+
+
+def test_a_scene_file_is_read_up_to_the_limit_only(tmp_path, monkeypatch):
+    # A file that grows past the limit after its size was taken: at most limit + 1 read.
+    monkeypatch.setattr(scenefile, "MAX_FILE_BYTES", 64)
+    path = write(tmp_path, GRID + "# " + "x" * 1000 + "\n")
+    real_fstat, real_read, asked = os.fstat, os.read, []
+    monkeypatch.setattr(os, "fstat", lambda fd: os.stat_result(  # st_size says 10 bytes
+        tuple(real_fstat(fd))[:6] + (10,) + tuple(real_fstat(fd))[7:]))
+    monkeypatch.setattr(os, "read", lambda fd, n: asked.append(n) or real_read(fd, n))
+    with pytest.raises(SceneFileError, match="larger than"):
+        scenefile.load(path)
+    assert sum(asked) <= 65
+
+
 # -- referenced files ---------------------------------------------------------------
 def file_scene(tmp_path, data="start.npz", more="", dtype="float64"):
     return write(tmp_path, f'[scene]\ndtype = "{dtype}"\n[[particles]]\nkind = "file"\n'

@@ -135,10 +135,16 @@ def read_members(path):
     """Every known member of the checkpoint at ``path``, checked and read."""
     # O_NONBLOCK: a FIFO named as a checkpoint must not block the open.
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    try:  # checked before fdopen, which refuses a directory naming the descriptor, not the path
+        st = os.fstat(fd)
+    except BaseException:
+        os.close(fd)
+        raise
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        what = "a directory" if stat.S_ISDIR(st.st_mode) else "a FIFO, device or other special file"
+        raise ValueError(f"{path}: not a regular file ({what}), so not a checkpoint")
     with os.fdopen(fd, "rb") as fh:  # OS errors (missing file, permissions) stay OS errors
-        st = os.fstat(fh.fileno())
-        if not stat.S_ISREG(st.st_mode):
-            raise ValueError(f"{path}: not a regular file, so not a checkpoint")
         try:
             with zipfile.ZipFile(fh) as zf:
                 ar = _Archive(zf, st.st_size, path)

@@ -27,6 +27,7 @@ builder.
 """
 
 import os
+import stat
 import tomllib
 
 import numpy as np
@@ -157,20 +158,55 @@ def loads(text, path="<scene>"):
                      planes=blocks["planes"])
 
 
+def _read_regular(path):
+    """The bytes of the regular file ``path``, at most :data:`MAX_FILE_BYTES`.
+
+    Opened without blocking (a FIFO would block the open, and its read would
+    wait for a writer for ever), then the opened descriptor is checked, so a
+    path swapped after a check cannot slip a FIFO or device in; the size is
+    taken from it before anything is read (/dev/zero never ends).
+    """
+    too_big = [f"larger than {size_text(MAX_FILE_BYTES)}; not a scene file (put large data "
+               "in a kind = \"file\" block)"]
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except OSError as e:
+        raise SceneFileError(path, [f"cannot read the file: {e.strerror}"]) from None
+    except ValueError as e:  # a NUL in the path
+        raise SceneFileError(path, [f"cannot read the file: {e}"]) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            what = "a directory" if stat.S_ISDIR(st.st_mode) else \
+                "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device or other special file"
+            raise SceneFileError(path, [f"not a regular file ({what}); give the path of a "
+                                        "scene file (.toml)"])
+        if st.st_size > MAX_FILE_BYTES:
+            raise SceneFileError(path, too_big)
+        chunks, left = [], MAX_FILE_BYTES + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 2 ** 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+    except OSError as e:
+        raise SceneFileError(path, [f"cannot read the file: {e.strerror}"]) from None
+    finally:
+        os.close(fd)
+    raw = b"".join(chunks)
+    if len(raw) > MAX_FILE_BYTES:  # grew while being read
+        raise SceneFileError(path, too_big)
+    return raw
+
+
 def load(path):
     """Read and check the scene file at ``path``; returns a :class:`SceneSpec`.
 
     Raises :class:`SceneFileError` for everything that can be known before
     building (:func:`check` builds too).
     """
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_FILE_BYTES + 1)
-    except OSError as e:
-        raise SceneFileError(path, [f"cannot read the file: {e.strerror}"]) from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise SceneFileError(path, [f"larger than {size_text(MAX_FILE_BYTES)}; not a scene "
-                                    "file (put large data in a kind = \"file\" block)"])
+    raw = _read_regular(path)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
