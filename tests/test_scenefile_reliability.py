@@ -11,7 +11,7 @@ import threading
 import numpy as np
 import pytest
 
-from fastparticles import batch, cli, scenefile
+from fastparticles import batch, cli, integrators, scenefile
 from fastparticles.scenefile import SceneFileError
 
 GRID = '[[particles]]\nkind = "grid"\nshape = [2, 1, 1]\nspacing = 1.0\n'
@@ -78,6 +78,48 @@ def test_too_many_steps_from_overrides_is_a_value_error():
     with pytest.raises(ValueError, match="steps: 1180591620717411303424 is more than"):
         scenefile.RunSettings(steps=2 ** 70).n_steps()
     assert scenefile.RunSettings(t_end=3.0, dt=0.25).n_steps() == 12
+
+
+def test_one_step_cap_for_the_whole_run_in_validate_and_run(tmp_path, capsys):
+    # 1e12 steps: validate said ok and run refused saying 1e10 (one record interval).
+    cap = integrators.MAX_STEPS
+    path = write(tmp_path, "[run]\ndt = 1e-12\nt_end = 1.0\n" + GRID)
+    msg = refused(path, "run.dt/run.t_end: t_end / dt = 1 s / 1e-12 s = 1e+12 steps, more "
+                        f"than the {cap} a run may take (fastparticles.integrators.MAX_STEPS)")
+    assert "max_steps" not in msg
+    rc_v, err_v = cli_stderr(capsys, "validate", path)
+    rc_r, err_r = cli_stderr(capsys, "run", path)
+    rc_e, err_e = cli_stderr(capsys, "run", path, "--record-every", "100000000")
+    assert rc_v == rc_r == rc_e == 2
+    assert err_v == err_r == err_e == msg + "\n"
+    refused(write(tmp_path, f"[run]\nsteps = {cap + 1}\n" + GRID),
+            f"run.steps: {cap + 1} is more than the {cap} steps a run may take")
+    # at the cap: accepted (t_end / dt rounds to it)
+    at = write(tmp_path, f"[run]\ndt = 0.5\nt_end = {cap / 2}\n" + GRID, "at.toml")
+    assert scenefile.load(at).run.n_steps() == cap
+
+
+@pytest.mark.parametrize("over, where", [
+    (dict(dt=1e-10), "--dt: t_end / dt = 2.5 s / 1e-10 s = 2.5e+10 steps"),
+    (dict(t_end=5e6), "--t-end: t_end / dt = 5e+06 s / 0.004 s = 1.25e+09 steps"),
+    (dict(dt=1e-9, t_end=3.0), "--dt and --t-end: t_end / dt = 3 s / 1e-09 s = 3e+09 steps"),
+    (dict(steps=integrators.MAX_STEPS + 7), f"--steps: {integrators.MAX_STEPS + 7} is more"),
+])
+def test_overrides_are_checked_by_the_same_rule(over, where):
+    from fastparticles import runner
+    settings = scenefile.RunSettings(dt=0.004, t_end=2.5)
+    with pytest.raises(ValueError) as info:
+        runner.with_overrides(settings, **over)
+    assert str(info.value).startswith(where), info.value
+    assert "max_steps" not in str(info.value)
+    assert runner.with_overrides(settings, dt=0.002).n_steps() == 1250
+
+
+def test_batch_refuses_overrides_with_too_many_steps_before_running(tmp_path):
+    path = write(tmp_path, "[run]\ndt = 0.004\nt_end = 2.5\n" + GRID)
+    jobs, done = batch.plan([str(path)], str(tmp_path / "out"), overrides=dict(dt=1e-11))
+    assert jobs == [] and [r["status"] for r in done] == ["invalid"]
+    assert done[0]["detail"].startswith("--dt: t_end / dt = 2.5 s / 1e-11 s = 2.5e+11 steps")
 
 
 @pytest.mark.parametrize("nest", [

@@ -103,11 +103,16 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
             outputs.output_path(out_dir, os.path.splitext(os.path.basename(p))[0], fmt)),
             fmt, dict(overrides or {}), force)
         try:
-            scenefile.load(p)
+            spec = scenefile.load(p)
         except scenefile.SceneFileError as e:
             more = len(e.problems) - 1
             done.append(_result(job, "invalid", e.problems[0] + (
                 f" (and {more} more: fastparticles validate {p})" if more else "")))
+            continue
+        try:  # the overrides' step count, by the rule the file's own [run] passed
+            runner.with_overrides(spec.run, **job.overrides)
+        except ValueError as e:
+            done.append(_result(job, "invalid", str(e)))
             continue
         try:  # something in the way that even --force does not replace
             outputs.check_target(job.out, fmt, force=True)

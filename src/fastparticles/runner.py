@@ -159,6 +159,9 @@ def with_overrides(settings, **overrides):
     """``settings`` with the given (non-None) command-line values in place.
 
     ``t_end`` and ``steps`` replace each other: giving one drops the file's other.
+    The result's step count is checked by the rule the scene file's own
+    [run] is checked by (:meth:`RunSettings.n_steps`): a ``ValueError``
+    naming the options given, before anything is built.
     """
     values = {k: v for k, v in overrides.items() if v is not None}
     if "t_end" in values and "steps" in values:
@@ -167,7 +170,18 @@ def with_overrides(settings, **overrides):
         values["steps"] = None
     elif "steps" in values:
         values["t_end"] = None
-    return dataclasses.replace(settings, **values)
+    out = dataclasses.replace(settings, **values)
+    try:
+        out.n_steps()
+    except ValueError as e:
+        given = [f"--{k.replace('_', '-')}" for k in ("steps", "dt", "t_end")
+                 if overrides.get(k) is not None]
+        if out.steps is not None:  # "steps: ..." from --steps or the file's steps
+            where = "--steps" if "--steps" in given else "run.steps"
+            raise ValueError(f"{where}: {str(e).split(': ', 1)[1]}") from None
+        where = " and ".join(given) or "run.dt/run.t_end"
+        raise ValueError(f"{where}: {e}") from None
+    return out
 
 
 def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides):

@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass, field
 
 from .. import _checks
+from .. import integrators as _integrators
 
 
 class SceneFileError(ValueError):
@@ -149,14 +150,19 @@ def defaults(section):
 
 
 # -- [run] --------------------------------------------------------------------------
-#: Most steps a run may take: beyond 2**53 the step count k and the time
-#: k * dt are no longer exact in float64.
-MAX_STEPS = 2 ** 53
+#: Most steps a whole run may take: the Scene API's cap on one call
+#: (``fastparticles.integrators.MAX_STEPS``), here for the whole run (the
+#: runner calls ``Scene.run`` once per record interval, so each call alone
+#: would pass).  A dt far too small for t_end is refused before anything runs.
+MAX_STEPS = _integrators.MAX_STEPS
+
+_CAP = "fastparticles.integrators.MAX_STEPS"
 
 
-def _too_many_steps(steps):
-    return (f"t_end / dt = {steps:.3g} steps, more than {MAX_STEPS} (2**53); "
-            "use a larger dt or a smaller t_end")
+def _too_many_steps(steps, t_end, dt):
+    return (f"t_end / dt = {t_end:g} s / {dt:g} s = {steps:.6g} steps, more than the "
+            f"{_integrators.MAX_STEPS} a run may take ({_CAP}); use a larger dt or a "
+            "smaller t_end")
 
 
 @dataclass
@@ -175,17 +181,21 @@ class RunSettings:
     def n_steps(self):
         """Fixed steps of ``dt`` from t = 0: ``steps``, or ``round(t_end / dt)``.
 
-        Raises ``ValueError`` when ``steps`` or ``t_end / dt`` is more than
-        :data:`MAX_STEPS` (or not finite), instead of an ``OverflowError``.
+        Raises ``ValueError`` when that is more than the whole run may take
+        (``fastparticles.integrators.MAX_STEPS``, the cap the Scene API puts
+        on one call) or not finite.  The message starts with the key to
+        change (``steps:`` or ``t_end / dt``).
         """
+        cap = _integrators.MAX_STEPS
         if self.steps is not None:
-            if self.steps > MAX_STEPS:
-                raise ValueError(f"steps: {self.steps} is more than {MAX_STEPS} (2**53); "
-                                 "use fewer steps")
+            if self.steps > cap:
+                raise ValueError(f"steps: {self.steps} is more than the {cap} steps a run may "
+                                 f"take ({_CAP}); use fewer steps")
             return self.steps
-        steps = (1.0 if self.t_end is None else self.t_end) / self.dt
-        if not steps <= MAX_STEPS:
-            raise ValueError(_too_many_steps(steps))
+        t_end = 1.0 if self.t_end is None else self.t_end
+        steps = t_end / self.dt
+        if not steps <= cap + 0.5:  # what rounds to at most the cap (NaN and inf refused)
+            raise ValueError(_too_many_steps(steps, t_end, self.dt))
         return int(round(steps))
 
     def every(self):
@@ -203,7 +213,7 @@ def run_settings(doc, checked, problems):
         try:
             run.n_steps()
         except ValueError as e:
-            problems.append(f"run.{e}" if run.steps is not None else f"run.t_end: {e}")
+            problems.append(f"run.{e}" if run.steps is not None else f"run.dt/run.t_end: {e}")
     return run
 
 
