@@ -99,6 +99,15 @@ def test_duplicate_stems_are_refused(scenes, tmp_path):
     assert not (tmp_path / "out" / "a.npz").exists()
 
 
+def test_a_scene_listed_twice_is_named_so(scenes, tmp_path):
+    a = str(scenes / "a.toml")
+    with pytest.raises(ValueError, match=f"^scene file {a} is listed twice; give each"):
+        batch.plan([a, str(scenes / "b.toml"), a], str(tmp_path / "out"))
+    other = os.path.join(str(scenes), ".", "a.toml")
+    with pytest.raises(ValueError, match=f"listed twice \\(also as {a}\\)"):
+        batch.plan([a, other], str(tmp_path / "out"))
+
+
 def jobs_for(scenes, out, names):
     todo, done = batch.plan([scenes / n for n in names], out, "npz")
     assert done == []

@@ -315,3 +315,28 @@ def test_a_scene_file_that_is_a_fifo_ends_every_command(tmp_path):
     r = cli("batch", fifo, "--out", tmp_path / "out", timeout=120)
     assert r.returncode == 1 and "invalid" in r.stdout and "not a regular file" in r.stdout
     assert not (tmp_path / "f.npz").exists()
+
+
+def test_out_that_is_an_input_of_the_scene_is_refused(chain, tmp_path):
+    # --force replaces a previous output, never the scene's own inputs.
+    scene = tmp_path / "s2.toml"
+    scene.write_text(chain.read_text())
+    before = scene.read_bytes()
+    (tmp_path / "link.npz").symlink_to(scene)
+    for out in (scene, tmp_path / "link.npz"):
+        r = cli("run", scene, "--out", out, "--format", "npz", "--force")
+        assert r.returncode == 2, r.stderr
+        assert f"--out {out}: is the scene file; writing it would destroy" in r.stderr
+        assert scene.read_bytes() == before
+    x = np.random.default_rng(11).random((5, 3)) + 1.0
+    np.savez(tmp_path / "start.npz", x=x)
+    data = (tmp_path / "start.npz").read_bytes()
+    reads = tmp_path / "reads.toml"
+    reads.write_text('[run]\nsteps = 3\n[[particles]]\nkind = "file"\npath = "start.npz"\n')
+    r = cli("run", reads, "--out", tmp_path / "start.npz", "--force")
+    assert r.returncode == 2 and "is a file the scene reads" in r.stderr, r.stderr
+    # batch: a scene whose input is where its output would go fails, the file kept
+    (tmp_path / "start.toml").write_text(reads.read_text())
+    r = cli("batch", tmp_path / "start.toml", "--out", tmp_path, "--force")
+    assert r.returncode == 1 and "is a file the scene reads" in r.stdout, r.stdout + r.stderr
+    assert (tmp_path / "start.npz").read_bytes() == data

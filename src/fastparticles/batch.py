@@ -93,6 +93,15 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
     for p in paths:
         stems[os.path.splitext(os.path.basename(p))[0]].append(p)
     dup = {s: ps for s, ps in stems.items() if len(ps) > 1}
+    for ps in dup.values():  # one file named twice (even by two spellings of its path)
+        seen = {}
+        for p in ps:
+            real = os.path.realpath(p)
+            if real in seen:
+                raise ValueError(f"scene file {p} is listed twice"
+                                 + (f" (also as {seen[real]})" if seen[real] != p else "")
+                                 + "; give each scene file once")
+            seen[real] = p
     if dup:
         s, ps = next(iter(dup.items()))
         raise ValueError(f"scene files {', '.join(ps)} would all write {s}{outputs.FORMATS[fmt]}"
@@ -115,6 +124,7 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
             done.append(_result(job, "invalid", str(e)))
             continue
         try:  # something in the way that even --force does not replace
+            runner.check_not_input(job.out, spec)
             outputs.check_target(job.out, fmt, force=True)
         except outputs.OutputRefused as e:
             done.append(_result(job, "failed", str(e)))

@@ -184,6 +184,38 @@ def with_overrides(settings, **overrides):
     return out
 
 
+def inputs(spec):
+    """The files a scene reads: the scene file and its ``kind = "file"`` files."""
+    import os
+
+    base = os.path.dirname(os.path.abspath(spec.path))
+    return [spec.path, *(os.path.join(base, b["path"]) for b in spec.particles
+                         if b.get("kind") == "file")]
+
+
+def check_not_input(out, spec):
+    """Refuse an output ``out`` that is one of the scene's own inputs.
+
+    The same file (inode), symlinks resolved, as the scene file or a file it
+    references: writing it would destroy the input (with ``--force``, or a
+    file written by fastparticles that a scene reads back).  Raises
+    ``outputs.OutputRefused`` before anything is built or written.
+    """
+    import os
+
+    from .outputs import OutputRefused
+
+    for i, path in enumerate(inputs(spec)):
+        try:
+            same = os.path.samefile(out, path)
+        except (OSError, ValueError):  # out does not exist yet: it is no input
+            same = False
+        if same:
+            what = "the scene file" if i == 0 else f"a file the scene reads ({path})"
+            raise OutputRefused(f"--out {out}: is {what}; writing it would destroy the "
+                                "input: choose another --out")
+
+
 def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides):
     """Load, check, build and run the scene file ``path``; write ``out`` if given.
 
@@ -199,6 +231,7 @@ def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides)
     settings = with_overrides(spec.run, **overrides)
     if out is not None:
         fmt = outputs.format_for(out, fmt)
+        check_not_input(out, spec)
         outputs.check_target(out, fmt, force)  # before building: the writer checks again
     scene, springs = scenefile.build(spec)  # a SceneFileError names the file and the key
     if out is None:
