@@ -270,6 +270,38 @@ def test_pickles_are_never_loaded(tmp_path, save):
     assert "object" in msg and not marker.exists()
 
 
+@pytest.mark.parametrize("chunk", [8, 40, 1 << 20])
+@pytest.mark.parametrize("frame", [0, 3, -1, -5])
+def test_fortran_ordered_frames_read_in_chunks_are_exact(tmp_path, monkeypatch, chunk, frame):
+    monkeypatch.setattr(scenefile.files, "_CHUNK", chunk)
+    x = np.asfortranarray(np.random.default_rng(7).random((7, 5, 3)))
+    np.savez(tmp_path / "start.npz", x=x, v=np.asfortranarray(-x))
+    np.save(tmp_path / "x.npy", x)
+    for data in ("start.npz", "x.npy"):
+        spec = scenefile.load(file_scene(tmp_path, data, f"frame = {frame}\n"))
+        np.testing.assert_array_equal(spec.particles[0]["arrays"]["x"], x[frame])
+    spec = scenefile.load(file_scene(tmp_path, "start.npz", f"frame = {frame}\n"))
+    np.testing.assert_array_equal(spec.particles[0]["arrays"]["v"], -x[frame])
+
+
+def test_a_fortran_ordered_frame_is_read_within_the_memory_counted(tmp_path, monkeypatch):
+    # The memory check counts one frame; reading the whole array bypassed it.
+    import tracemalloc
+
+    monkeypatch.setattr(scenefile.files, "_CHUNK", 2 ** 16)
+    x = np.asfortranarray(np.ones((400, 1000, 3)))  # 9.6 MB; a frame is 24 kB
+    np.save(tmp_path / "x.npy", x)
+    path = file_scene(tmp_path, "x.npy", "frame = 123\n")
+    tracemalloc.start()
+    try:
+        spec = scenefile.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(spec.particles[0]["arrays"]["x"], x[123])
+    assert peak < x.nbytes / 4, peak
+
+
 @pytest.mark.parametrize("make, expect", [
     (lambda p: p.write_text("x = 1\n"), "neither an .npz nor an .npy"),
     (lambda p: p.mkdir(), "not a regular file"),

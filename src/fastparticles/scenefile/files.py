@@ -91,6 +91,10 @@ class Arrays:
             if _npy_header(fh, name) != header:
                 raise FileProblem(f"array {name!r} changed while being read; try again")
             shape, fortran, dtype = header
+            if frame is not None and len(shape) == 3 and fortran:
+                arr = _fortran_frame(fh, name, shape, dtype, frame % shape[0])
+                with np.errstate(over="ignore", invalid="ignore"):
+                    return np.array(arr, dtype=np.float64)
             if frame is not None and len(shape) == 3 and not fortran:
                 # C order: frame k is one contiguous run of bytes
                 per = shape[1] * shape[2] * dtype.itemsize
@@ -107,6 +111,32 @@ class Arrays:
             with np.errstate(over="ignore", invalid="ignore"):  # float128 may overflow:
                 return np.array(arr, dtype=np.float64)           # checked when built
         return self._open(name, read)
+
+
+#: Bytes read at a time from a Fortran-ordered (frames, n, 3) array.
+_CHUNK = 16 * 2 ** 20
+
+
+def _fortran_frame(fh, name, shape, dtype, k):
+    """Frame ``k`` of a Fortran-ordered (frames, n, 3) array read from ``fh``.
+
+    Its values are strided (element ``k + frames * j``, j the Fortran-order
+    index in (n, 3)), so the data is read through in chunks, keeping only the
+    frame: the memory is one frame, as the memory check counts it.
+    """
+    frames, count, item = shape[0], shape[1] * shape[2], dtype.itemsize
+    total, out, got, pos = frames * count, np.empty(count, dtype), 0, 0
+    step = max(1, _CHUNK // item)
+    while pos < total:
+        m = min(step, total - pos)
+        buf = fh.read(m * item)
+        if len(buf) != m * item:
+            raise FileProblem(f"array {name!r} is cut short ({pos * item + len(buf)} of "
+                              f"{total * item} bytes)")
+        picked = np.frombuffer(buf, dtype)[(k - pos) % frames::frames]
+        out[got:got + len(picked)] = picked
+        got, pos = got + len(picked), pos + m
+    return out.reshape(shape[1:], order="F")
 
 
 def _opened(path, where, problems, fn):
