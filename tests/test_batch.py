@@ -266,3 +266,46 @@ def test_an_out_that_is_a_file_is_refused(scenes, tmp_path):
     r = cli("batch", scenes / "a.toml", "--out", f)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and f.read_text() == "not a directory"
+
+
+LONG = GOOD.replace("steps = {steps}\nrecord_every = 5", "steps = 500000000\nrecord_every = 100000000")
+
+
+def _gone(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ", 1)[1].startswith("Z")  # a zombie has ended
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigint_to_the_batch_process_alone_stops_its_workers(tmp_path):
+    import signal
+    d, out = tmp_path / "scenes", tmp_path / "out"
+    d.mkdir()
+    for i, name in enumerate(("p.toml", "q.toml")):
+        (d / name).write_text(LONG.format(seed=i + 4))
+    proc = subprocess.Popen([sys.executable, "-m", "fastparticles.cli", "batch", d / "p.toml",
+                             d / "q.toml", "--out", out, "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # its own group: the signal is to it only
+    try:
+        # each worker's partial output names its pid: both scenes are running
+        wait_for(lambda: out.is_dir() and len([n for n in os.listdir(out)
+                                                if ".partial-" in n]) == 2, 240,
+                 "both scenes to start writing")
+        workers = {int(n.split(".partial-")[1].split("-")[0]) for n in os.listdir(out)
+                   if ".partial-" in n}
+        os.kill(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines() == ["interrupted"], stderr
+    wait_for(lambda: all(_gone(p) for p in workers), 20, "the workers to end")
+    left = os.listdir(out)  # no partial, no output, no lock of a scene
+    assert not [n for n in left if ".partial-" in n or n.startswith(("p.", "q.", ".p.", ".q."))], \
+        left

@@ -9,6 +9,7 @@ so that workers x threads does not exceed the cores of its machine.
 """
 
 import collections
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -184,7 +185,7 @@ def run_local(jobs, workers, fn=run_job):
     workers = max(1, min(workers, len(jobs)))
     threads = max(1, cores() // workers)
     results, broken = [], []
-    with _pool(workers, threads) as ex:
+    with _pool(workers, threads) as ex, _stopped_on_interrupt(ex, jobs):
         futures = {ex.submit(fn, job, threads): job for job in jobs}
         pids = _pids(ex)
         for fut in as_completed(futures):
@@ -196,7 +197,7 @@ def run_local(jobs, workers, fn=run_job):
                 results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
     for job in broken:
         outputs.remove_abandoned(job.out, pids)
-        with _pool(1, threads) as ex:
+        with _pool(1, threads) as ex, _stopped_on_interrupt(ex, [job]):
             try:
                 fut = ex.submit(fn, job, threads)
                 pids = _pids(ex)
@@ -208,6 +209,30 @@ def run_local(jobs, workers, fn=run_job):
                 pids = set()
         outputs.remove_abandoned(job.out, pids)
     return results
+
+
+@contextlib.contextmanager
+def _stopped_on_interrupt(ex, jobs):
+    """On KeyboardInterrupt (SIGINT to this process alone, or Ctrl-C) or any
+    other exit by exception: stop the pool ``ex`` now instead of waiting for
+    its running scenes (the pool's own exit would wait for them), then remove
+    the partial outputs of its workers, which this process has killed and
+    joined, and re-raise."""
+    try:
+        yield
+    except BaseException:
+        procs = dict(getattr(ex, "_processes", None) or {})
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs.values():
+            p.terminate()  # SIGTERM: the workers keep its default action (they die)
+        for p in procs.values():
+            p.join(10)
+            if p.is_alive():
+                p.kill()
+                p.join()
+        for job in jobs:
+            outputs.remove_abandoned(job.out, set(procs))
+        raise
 
 
 def _pids(ex):
