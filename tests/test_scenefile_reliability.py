@@ -331,6 +331,33 @@ def test_a_fifo_is_refused_without_blocking(tmp_path):
     assert out and "not a regular file" in out[0]
 
 
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_referenced_file_swapped_for_a_fifo_after_its_check_is_refused(tmp_path, monkeypatch):
+    np.savez(tmp_path / "start.npz", x=np.ones((3, 3)))
+    path, out, data = file_scene(tmp_path), [], tmp_path / "start.npz"
+    init = scenefile.files.Arrays.__init__
+
+    def swapped(self, p):  # checked and opened once, then a FIFO in its place
+        init(self, p)
+        os.replace(data, tmp_path / "moved.npz")
+        os.mkfifo(data)
+
+    monkeypatch.setattr(scenefile.files.Arrays, "__init__", swapped)
+
+    def go():
+        try:
+            scenefile.load(path)
+        except SceneFileError as e:
+            out.append(str(e))
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(20)
+    if t.is_alive():
+        os.close(os.open(data, os.O_WRONLY | os.O_NONBLOCK))
+    assert out and "is not a regular file" in out[0], out
+
+
 # -- item 12: sizes and memory before anything is allocated ------------------------
 @pytest.mark.parametrize("block, key, n", [
     ('kind = "box"\ncount = 1000000000000\nlow = [0, 0, 0]\nhigh = [1, 1, 1]\n', "count",

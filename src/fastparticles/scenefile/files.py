@@ -52,11 +52,8 @@ class Arrays:
     """The arrays of an .npz or .npy file, opened one at a time."""
 
     def __init__(self, path):
-        st = os.stat(path)  # FileNotFoundError, ValueError (a NUL in the path), ...
-        if not stat.S_ISREG(st.st_mode):  # a FIFO or device could block or never end
-            raise FileProblem(f"{path!r} is not a regular file; {FIX}")
         self.path = path
-        with open(path, "rb") as fh:
+        with self._file() as fh:
             magic = fh.read(len(_NPY_MAGIC))
         if magic.startswith(_ZIP_MAGIC):
             self.format = "npz"
@@ -66,8 +63,27 @@ class Arrays:
             raise FileProblem(f"{path!r} is neither an .npz nor an .npy file (by its first "
                               f"bytes); {FIX}")
 
+    def _file(self):
+        """The file opened for reading, refused unless it is a regular file.
+
+        Opened without blocking and checked on the descriptor (not the path
+        first, then opened): a FIFO or device put in its place between two
+        opens could block or never end.
+        """
+        path = self.path  # FileNotFoundError, ValueError (a NUL in the path), ...
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+        try:
+            regular = stat.S_ISREG(os.fstat(fd).st_mode)
+        except BaseException:
+            os.close(fd)
+            raise
+        if not regular:
+            os.close(fd)
+            raise FileProblem(f"{path!r} is not a regular file; {FIX}")
+        return os.fdopen(fd, "rb")
+
     def _open(self, name, fn):
-        with open(self.path, "rb") as fh:
+        with self._file() as fh:
             if self.format == "npy":
                 return fn(fh) if name == "x" else None
             with zipfile.ZipFile(fh) as z:
