@@ -11,7 +11,7 @@ import threading
 import numpy as np
 import pytest
 
-from fastparticles import batch, cli, scenefile
+from fastparticles import batch, cli, integrators, scenefile
 from fastparticles.scenefile import SceneFileError
 
 GRID = '[[particles]]\nkind = "grid"\nshape = [2, 1, 1]\nspacing = 1.0\n'
@@ -80,6 +80,48 @@ def test_too_many_steps_from_overrides_is_a_value_error():
     assert scenefile.RunSettings(t_end=3.0, dt=0.25).n_steps() == 12
 
 
+def test_one_step_cap_for_the_whole_run_in_validate_and_run(tmp_path, capsys):
+    # 1e12 steps: validate said ok and run refused saying 1e10 (one record interval).
+    cap = integrators.MAX_STEPS
+    path = write(tmp_path, "[run]\ndt = 1e-12\nt_end = 1.0\n" + GRID)
+    msg = refused(path, "run.dt/run.t_end: t_end / dt = 1 s / 1e-12 s = 1e+12 steps, more "
+                        f"than the {cap} a run may take (fastparticles.integrators.MAX_STEPS)")
+    assert "max_steps" not in msg
+    rc_v, err_v = cli_stderr(capsys, "validate", path)
+    rc_r, err_r = cli_stderr(capsys, "run", path)
+    rc_e, err_e = cli_stderr(capsys, "run", path, "--record-every", "100000000")
+    assert rc_v == rc_r == rc_e == 2
+    assert err_v == err_r == err_e == msg + "\n"
+    refused(write(tmp_path, f"[run]\nsteps = {cap + 1}\n" + GRID),
+            f"run.steps: {cap + 1} is more than the {cap} steps a run may take")
+    # at the cap: accepted (t_end / dt rounds to it)
+    at = write(tmp_path, f"[run]\ndt = 0.5\nt_end = {cap / 2}\n" + GRID, "at.toml")
+    assert scenefile.load(at).run.n_steps() == cap
+
+
+@pytest.mark.parametrize("over, where", [
+    (dict(dt=1e-10), "--dt: t_end / dt = 2.5 s / 1e-10 s = 2.5e+10 steps"),
+    (dict(t_end=5e6), "--t-end: t_end / dt = 5e+06 s / 0.004 s = 1.25e+09 steps"),
+    (dict(dt=1e-9, t_end=3.0), "--dt and --t-end: t_end / dt = 3 s / 1e-09 s = 3e+09 steps"),
+    (dict(steps=integrators.MAX_STEPS + 7), f"--steps: {integrators.MAX_STEPS + 7} is more"),
+])
+def test_overrides_are_checked_by_the_same_rule(over, where):
+    from fastparticles import runner
+    settings = scenefile.RunSettings(dt=0.004, t_end=2.5)
+    with pytest.raises(ValueError) as info:
+        runner.with_overrides(settings, **over)
+    assert str(info.value).startswith(where), info.value
+    assert "max_steps" not in str(info.value)
+    assert runner.with_overrides(settings, dt=0.002).n_steps() == 1250
+
+
+def test_batch_refuses_overrides_with_too_many_steps_before_running(tmp_path):
+    path = write(tmp_path, "[run]\ndt = 0.004\nt_end = 2.5\n" + GRID)
+    jobs, done = batch.plan([str(path)], str(tmp_path / "out"), overrides=dict(dt=1e-11))
+    assert jobs == [] and [r["status"] for r in done] == ["invalid"]
+    assert done[0]["detail"].startswith("--dt: t_end / dt = 2.5 s / 1e-11 s = 2.5e+11 steps")
+
+
 @pytest.mark.parametrize("nest", [
     lambda d: "a = " + "[" * d + "]" * d,
     lambda d: "a = " + "{b = " * d + "1" + "}" * d,
@@ -100,6 +142,55 @@ def test_scene_file_too_large(tmp_path, monkeypatch):
     path = write(tmp_path, GRID + "# " + "x" * 100 + "\n")
     with pytest.raises(SceneFileError, match="larger than"):
         scenefile.load(path)
+
+
+# -- the scene file itself: only a regular file is read ------------------------------
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_scene_file_that_is_a_fifo_is_refused_without_blocking(tmp_path):
+    path, out = tmp_path / "scene.fifo", []
+    os.mkfifo(path)
+
+    def go():
+        try:
+            scenefile.load(path)
+        except SceneFileError as e:
+            out.append(str(e))
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(20)
+    if t.is_alive():  # let the blocked reader go (a writer opens and closes the FIFO)
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+    assert out and out[0].startswith(f"{path}: not a regular file"), out
+
+
+@pytest.mark.parametrize("special, what", [("/dev/zero", "device"), ("/dev/null", "device")])
+def test_a_device_is_refused_before_reading_it(special, what, monkeypatch):
+    if not os.path.exists(special):
+        pytest.skip(f"no {special} here")
+    read = []
+    monkeypatch.setattr(os, "read", lambda fd, n: read.append(n) or b"")
+    with pytest.raises(SceneFileError, match=f"^{special}: not a regular file .*{what}"):
+        scenefile.load(special)
+    assert read == []  # refused from fstat, nothing read
+
+
+def test_a_directory_is_refused_naming_the_path(tmp_path):
+    with pytest.raises(SceneFileError, match=f"^{tmp_path}: not a regular file \\(a directory"):
+        scenefile.load(tmp_path)
+
+
+def test_a_scene_file_is_read_up_to_the_limit_only(tmp_path, monkeypatch):
+    # A file that grows past the limit after its size was taken: at most limit + 1 read.
+    monkeypatch.setattr(scenefile, "MAX_FILE_BYTES", 64)
+    path = write(tmp_path, GRID + "# " + "x" * 1000 + "\n")
+    real_fstat, real_read, asked = os.fstat, os.read, []
+    monkeypatch.setattr(os, "fstat", lambda fd: os.stat_result(  # st_size says 10 bytes
+        tuple(real_fstat(fd))[:6] + (10,) + tuple(real_fstat(fd))[7:]))
+    monkeypatch.setattr(os, "read", lambda fd, n: asked.append(n) or real_read(fd, n))
+    with pytest.raises(SceneFileError, match="larger than"):
+        scenefile.load(path)
+    assert sum(asked) <= 65
 
 
 # -- referenced files ---------------------------------------------------------------
@@ -179,6 +270,38 @@ def test_pickles_are_never_loaded(tmp_path, save):
     assert "object" in msg and not marker.exists()
 
 
+@pytest.mark.parametrize("chunk", [8, 40, 1 << 20])
+@pytest.mark.parametrize("frame", [0, 3, -1, -5])
+def test_fortran_ordered_frames_read_in_chunks_are_exact(tmp_path, monkeypatch, chunk, frame):
+    monkeypatch.setattr(scenefile.files, "_CHUNK", chunk)
+    x = np.asfortranarray(np.random.default_rng(7).random((7, 5, 3)))
+    np.savez(tmp_path / "start.npz", x=x, v=np.asfortranarray(-x))
+    np.save(tmp_path / "x.npy", x)
+    for data in ("start.npz", "x.npy"):
+        spec = scenefile.load(file_scene(tmp_path, data, f"frame = {frame}\n"))
+        np.testing.assert_array_equal(spec.particles[0]["arrays"]["x"], x[frame])
+    spec = scenefile.load(file_scene(tmp_path, "start.npz", f"frame = {frame}\n"))
+    np.testing.assert_array_equal(spec.particles[0]["arrays"]["v"], -x[frame])
+
+
+def test_a_fortran_ordered_frame_is_read_within_the_memory_counted(tmp_path, monkeypatch):
+    # The memory check counts one frame; reading the whole array bypassed it.
+    import tracemalloc
+
+    monkeypatch.setattr(scenefile.files, "_CHUNK", 2 ** 16)
+    x = np.asfortranarray(np.ones((400, 1000, 3)))  # 9.6 MB; a frame is 24 kB
+    np.save(tmp_path / "x.npy", x)
+    path = file_scene(tmp_path, "x.npy", "frame = 123\n")
+    tracemalloc.start()
+    try:
+        spec = scenefile.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(spec.particles[0]["arrays"]["x"], x[123])
+    assert peak < x.nbytes / 4, peak
+
+
 @pytest.mark.parametrize("make, expect", [
     (lambda p: p.write_text("x = 1\n"), "neither an .npz nor an .npy"),
     (lambda p: p.mkdir(), "not a regular file"),
@@ -206,6 +329,33 @@ def test_a_fifo_is_refused_without_blocking(tmp_path):
     t.start()
     t.join(60)
     assert out and "not a regular file" in out[0]
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_referenced_file_swapped_for_a_fifo_after_its_check_is_refused(tmp_path, monkeypatch):
+    np.savez(tmp_path / "start.npz", x=np.ones((3, 3)))
+    path, out, data = file_scene(tmp_path), [], tmp_path / "start.npz"
+    init = scenefile.files.Arrays.__init__
+
+    def swapped(self, p):  # checked and opened once, then a FIFO in its place
+        init(self, p)
+        os.replace(data, tmp_path / "moved.npz")
+        os.mkfifo(data)
+
+    monkeypatch.setattr(scenefile.files.Arrays, "__init__", swapped)
+
+    def go():
+        try:
+            scenefile.load(path)
+        except SceneFileError as e:
+            out.append(str(e))
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(20)
+    if t.is_alive():
+        os.close(os.open(data, os.O_WRONLY | os.O_NONBLOCK))
+    assert out and "is not a regular file" in out[0], out
 
 
 # -- item 12: sizes and memory before anything is allocated ------------------------

@@ -9,6 +9,7 @@ so that workers x threads does not exceed the cores of its machine.
 """
 
 import collections
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -93,6 +94,15 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
     for p in paths:
         stems[os.path.splitext(os.path.basename(p))[0]].append(p)
     dup = {s: ps for s, ps in stems.items() if len(ps) > 1}
+    for ps in dup.values():  # one file named twice (even by two spellings of its path)
+        seen = {}
+        for p in ps:
+            real = os.path.realpath(p)
+            if real in seen:
+                raise ValueError(f"scene file {p} is listed twice"
+                                 + (f" (also as {seen[real]})" if seen[real] != p else "")
+                                 + "; give each scene file once")
+            seen[real] = p
     if dup:
         s, ps = next(iter(dup.items()))
         raise ValueError(f"scene files {', '.join(ps)} would all write {s}{outputs.FORMATS[fmt]}"
@@ -103,13 +113,19 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
             outputs.output_path(out_dir, os.path.splitext(os.path.basename(p))[0], fmt)),
             fmt, dict(overrides or {}), force)
         try:
-            scenefile.load(p)
+            spec = scenefile.load(p)
         except scenefile.SceneFileError as e:
             more = len(e.problems) - 1
             done.append(_result(job, "invalid", e.problems[0] + (
                 f" (and {more} more: fastparticles validate {p})" if more else "")))
             continue
+        try:  # the overrides' step count, by the rule the file's own [run] passed
+            runner.with_overrides(spec.run, **job.overrides)
+        except ValueError as e:
+            done.append(_result(job, "invalid", str(e)))
+            continue
         try:  # something in the way that even --force does not replace
+            runner.check_not_input(job.out, spec)
             outputs.check_target(job.out, fmt, force=True)
         except outputs.OutputRefused as e:
             done.append(_result(job, "failed", str(e)))
@@ -169,7 +185,7 @@ def run_local(jobs, workers, fn=run_job):
     workers = max(1, min(workers, len(jobs)))
     threads = max(1, cores() // workers)
     results, broken = [], []
-    with _pool(workers, threads) as ex:
+    with _pool(workers, threads) as ex, _stopped_on_interrupt(ex, jobs):
         futures = {ex.submit(fn, job, threads): job for job in jobs}
         pids = _pids(ex)
         for fut in as_completed(futures):
@@ -181,7 +197,7 @@ def run_local(jobs, workers, fn=run_job):
                 results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
     for job in broken:
         outputs.remove_abandoned(job.out, pids)
-        with _pool(1, threads) as ex:
+        with _pool(1, threads) as ex, _stopped_on_interrupt(ex, [job]):
             try:
                 fut = ex.submit(fn, job, threads)
                 pids = _pids(ex)
@@ -193,6 +209,30 @@ def run_local(jobs, workers, fn=run_job):
                 pids = set()
         outputs.remove_abandoned(job.out, pids)
     return results
+
+
+@contextlib.contextmanager
+def _stopped_on_interrupt(ex, jobs):
+    """On KeyboardInterrupt (SIGINT to this process alone, or Ctrl-C) or any
+    other exit by exception: stop the pool ``ex`` now instead of waiting for
+    its running scenes (the pool's own exit would wait for them), then remove
+    the partial outputs of its workers, which this process has killed and
+    joined, and re-raise."""
+    try:
+        yield
+    except BaseException:
+        procs = dict(getattr(ex, "_processes", None) or {})
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs.values():
+            p.terminate()  # SIGTERM: the workers keep its default action (they die)
+        for p in procs.values():
+            p.join(10)
+            if p.is_alive():
+                p.kill()
+                p.join()
+        for job in jobs:
+            outputs.remove_abandoned(job.out, set(procs))
+        raise
 
 
 def _pids(ex):

@@ -52,11 +52,8 @@ class Arrays:
     """The arrays of an .npz or .npy file, opened one at a time."""
 
     def __init__(self, path):
-        st = os.stat(path)  # FileNotFoundError, ValueError (a NUL in the path), ...
-        if not stat.S_ISREG(st.st_mode):  # a FIFO or device could block or never end
-            raise FileProblem(f"{path!r} is not a regular file; {FIX}")
         self.path = path
-        with open(path, "rb") as fh:
+        with self._file() as fh:
             magic = fh.read(len(_NPY_MAGIC))
         if magic.startswith(_ZIP_MAGIC):
             self.format = "npz"
@@ -66,8 +63,27 @@ class Arrays:
             raise FileProblem(f"{path!r} is neither an .npz nor an .npy file (by its first "
                               f"bytes); {FIX}")
 
+    def _file(self):
+        """The file opened for reading, refused unless it is a regular file.
+
+        Opened without blocking and checked on the descriptor (not the path
+        first, then opened): a FIFO or device put in its place between two
+        opens could block or never end.
+        """
+        path = self.path  # FileNotFoundError, ValueError (a NUL in the path), ...
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+        try:
+            regular = stat.S_ISREG(os.fstat(fd).st_mode)
+        except BaseException:
+            os.close(fd)
+            raise
+        if not regular:
+            os.close(fd)
+            raise FileProblem(f"{path!r} is not a regular file; {FIX}")
+        return os.fdopen(fd, "rb")
+
     def _open(self, name, fn):
-        with open(self.path, "rb") as fh:
+        with self._file() as fh:
             if self.format == "npy":
                 return fn(fh) if name == "x" else None
             with zipfile.ZipFile(fh) as z:
@@ -91,6 +107,10 @@ class Arrays:
             if _npy_header(fh, name) != header:
                 raise FileProblem(f"array {name!r} changed while being read; try again")
             shape, fortran, dtype = header
+            if frame is not None and len(shape) == 3 and fortran:
+                arr = _fortran_frame(fh, name, shape, dtype, frame % shape[0])
+                with np.errstate(over="ignore", invalid="ignore"):
+                    return np.array(arr, dtype=np.float64)
             if frame is not None and len(shape) == 3 and not fortran:
                 # C order: frame k is one contiguous run of bytes
                 per = shape[1] * shape[2] * dtype.itemsize
@@ -107,6 +127,32 @@ class Arrays:
             with np.errstate(over="ignore", invalid="ignore"):  # float128 may overflow:
                 return np.array(arr, dtype=np.float64)           # checked when built
         return self._open(name, read)
+
+
+#: Bytes read at a time from a Fortran-ordered (frames, n, 3) array.
+_CHUNK = 16 * 2 ** 20
+
+
+def _fortran_frame(fh, name, shape, dtype, k):
+    """Frame ``k`` of a Fortran-ordered (frames, n, 3) array read from ``fh``.
+
+    Its values are strided (element ``k + frames * j``, j the Fortran-order
+    index in (n, 3)), so the data is read through in chunks, keeping only the
+    frame: the memory is one frame, as the memory check counts it.
+    """
+    frames, count, item = shape[0], shape[1] * shape[2], dtype.itemsize
+    total, out, got, pos = frames * count, np.empty(count, dtype), 0, 0
+    step = max(1, _CHUNK // item)
+    while pos < total:
+        m = min(step, total - pos)
+        buf = fh.read(m * item)
+        if len(buf) != m * item:
+            raise FileProblem(f"array {name!r} is cut short ({pos * item + len(buf)} of "
+                              f"{total * item} bytes)")
+        picked = np.frombuffer(buf, dtype)[(k - pos) % frames::frames]
+        out[got:got + len(picked)] = picked
+        got, pos = got + len(picked), pos + m
+    return out.reshape(shape[1:], order="F")
 
 
 def _opened(path, where, problems, fn):
