@@ -15,8 +15,9 @@ what the other paths pay per call) alone.
 import numpy as np
 import pytest
 
-from fastparticles import integrators
+from fastparticles import methods
 from fastparticles.kernels import guard as kguard
+from fastparticles.scene import state_of
 
 from . import scenes
 from .conftest import run_bench
@@ -29,7 +30,7 @@ SIZES = [pytest.param(10**4, marks=pytest.mark.quick), pytest.param(10**6)]
 @pytest.mark.parametrize("guard", ["on", "off"])
 def test_guard_rain(benchmark, n, guard):
     s = scenes.rain(n)
-    every = integrators.CHECK_EVERY if guard == "on" else 0
+    every = methods.CHECK_EVERY if guard == "on" else 0
     assert s.plan("euler").stages[-1] == "fused_euler"
     run_bench(benchmark, lambda: s.step(scenes.RAIN_DT, n=FRAME, method="euler",
                                         check_every=every),
@@ -42,7 +43,7 @@ def test_guard_rain(benchmark, n, guard):
 def test_guard_passes(benchmark, n):
     """The guard's own passes for one call of the fused path."""
     s = scenes.rain(n)
-    st = s._state
+    st = state_of(s)
     sx, sv = np.empty_like(st.xs), np.empty_like(st.vs)
     out = np.zeros((kguard.blocks(n), 3))
     scan_copy, scan = kguard.scan_copy.pick(n), kguard.scan.pick(n)

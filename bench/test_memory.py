@@ -25,6 +25,7 @@ def reset_peak():
 
 scene, n, dtype = sys.argv[1], int(sys.argv[2]), np.dtype(sys.argv[3])
 import fastparticles as fp
+from fastparticles.scene import state_of
 from bench import scenes
 warm = fp.Scene(dtype=dtype); warm.add_particles(np.zeros((1, 3))); warm.add(fp.Gravity((0, 0, -1)))
 warm.add(fp.Plane(point=(0, 0, -1), normal=(0, 0, 1))); warm.step(1e-3, 2)   # kernels loaded
@@ -41,7 +42,7 @@ if scene == "rain":
 else:
     s = scenes.cloth(n, dtype)
     method = "symplectic_euler"
-st = s._state
+st = state_of(s)
 state = sum(a.nbytes for a in (st.xs, st.vs, st.f, s.mass, s.inv_mass))
 built_peak = status("VmHWM")
 reset_peak()

@@ -20,6 +20,7 @@ import numpy as np
 from fastparticles import _jit
 from fastparticles.kernels import forces as kf
 from fastparticles.kernels import fused as kfu
+from fastparticles.scene import state_of
 
 from . import scenes
 
@@ -39,19 +40,19 @@ def best(fn, budget=0.2, least=20):
 
 def kernels(n):
     s = scenes.rain(n)
-    st, plan = s._state, s.plan("euler")
+    st, plan = state_of(s), s.plan("euler")
     xs, vs = st.xs, st.vs
     free = (plan.mass, plan.inv_mass, *plan.free_params(), plan.v_rest(1e-3),
             np.float64(1e-3), 1, False, True)
     a = np.zeros_like(xs)
     c = scenes.cloth(n)
-    cst, cplan = c._state, c.plan("symplectic_euler")
+    cst, cplan = state_of(c), c.plan("symplectic_euler")
     sp = cplan.springs
     zero = 0.0
     yield "fused rain step", kfu.explicit_free, (xs[0], xs[1], xs[2], vs[0], vs[1], vs[2]) + free
     yield "explicit update", kfu.explicit_update, (
         xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], plan.inv_mass,
-        *plan.free_params()[4:], plan.v_rest(1e-3), np.float64(1e-3), True)
+        *plan.plane_params(), plan.v_rest(1e-3), np.float64(1e-3), True)
     yield "springs derivative", kf.derivative_springs, (
         cst.xs, cst.vs, cplan.mass, cplan.inv_mass, zero, zero, -9.81, 5e-4, True,
         sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t, cst.f, cst.scratch("a"))

@@ -10,6 +10,7 @@ import pytest
 
 import fastparticles as fp
 from fastparticles import builders
+from fastparticles.scene import state_of
 
 SCRIPT = r"""
 import re, sys
@@ -17,6 +18,7 @@ import numpy as np
 import fastparticles as fp
 from fastparticles import _jit, builders
 from fastparticles.kernels import collisions, forces, fused, linalg
+from fastparticles.scene import state_of
 
 def scenes():
     s = fp.Scene(dtype=np.float32)
@@ -38,7 +40,7 @@ for s in scenes():
             s.step(1e-3, 2, m)
         except Exception:
             pass
-    st = s._state
+    st = state_of(s)
     s.plan().derivative_stages(st.xs, st.vs, 0.0, st.f, st.scratch("a"))
     s.plan().after_step(st.xs, st.vs, 1e-3)
     linalg.axpy.serial(np.float32(1e-3), st.vs.reshape(-1), st.xs.reshape(-1))
@@ -92,6 +94,6 @@ def test_float32_outputs(springs):
         s.step(1e-3, 3, method=m)
         assert s.x.dtype == np.float32 and s.v.dtype == np.float32
         assert s.f.dtype == np.float32
-        assert s._state.scratch("a").dtype == np.float32
+        assert state_of(s).scratch("a").dtype == np.float32
     traj = s.run(s.t + 0.01, dt=1e-3, method="symplectic_euler", record_every=5)
     assert traj.x.dtype == np.float32

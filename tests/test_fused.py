@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import _jit, integrators
+from fastparticles import _jit, methods
 from fastparticles.kernels import fused
+from fastparticles.scene import state_of
 
-FUSED = [m for m in integrators.names() if integrators.get(m).fused_flag is not None]
+FUSED = [m for m in methods.names() if methods.get(m).fused_flag is not None]
 
 PLANES = {
     0: [],
@@ -48,9 +49,9 @@ def make_scene(dtype, n, drag, planes, pins, gravity=True, mass=None):
 def generic(scene, method, dt, n):
     """The same steps, one at a time, through the generic path."""
     plan = scene.plan(method)
-    st = scene._state
-    integ = integrators.get(method)
-    system = integrators.as_system(plan, st)
+    st = state_of(scene)
+    integ = methods.get(method)
+    system = methods.ParticleSystem(plan, st.f)
     t0 = st.t
     for i in range(n):
         system.before_step(st)
@@ -121,7 +122,7 @@ def test_fused_contact_test_counts_nan_as_contact(kernels, method, uniform):
     for _ in range(2):
         s = make_scene(np.float64, 600, True, 1, False, mass=1.0 if uniform else None)
         s.x[:, 2] += 1.0                       # all well above the ground
-        st = s._state
+        st = state_of(s)
         st.xs[0, 5] = np.nan                   # x NaN, z above the plane
         st.vs[2, 5] = -3.0                     # moving towards it
         scenes.append(s)
@@ -224,7 +225,7 @@ def naive_derivative(scene):
 def test_one_pass_derivative(kernels, dtype, drag, uniform):
     s = cloth_scene(dtype, drag=drag, uniform=uniform)
     plan = s.plan()
-    st = s._state
+    st = state_of(s)
     f1, a1 = np.zeros_like(st.xs), np.zeros_like(st.xs)
     f2, a2 = np.zeros_like(st.xs), np.zeros_like(st.xs)
     plan.derivative(st.xs, st.vs, 0.0, f1, a1)

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import integrators
+from fastparticles import methods
+from fastparticles.scene import state_of
 
 DEADLINE = 120.0  # s; the calls take well under a second once compiled
 
@@ -144,13 +145,13 @@ def test_rk45_consecutive_rejections_are_bounded(monkeypatch):
     s = fp.Scene()
     s.add_particles([[0.0, 0.0, 0.0], [1.3, 0.0, 0.0]])
     s.add(fp.Springs([[0, 1]], ks=4e4, rest=1.0))
-    s._state.h = 0.5
+    state_of(s).h = 0.5
     x0 = s.x.copy()
-    monkeypatch.setattr(integrators, "MAX_REJECT", 1)
+    monkeypatch.setattr(methods.adaptive, "MAX_REJECT", 1)
     with pytest.raises(fp.InstabilityError, match="rejected"):
         s.step(1.0, method="rk45", rtol=1e-7, atol=1e-10)
     np.testing.assert_array_equal(s.x, x0)
-    assert s.t == 0.0 and s._state.h == 0.5
+    assert s.t == 0.0 and state_of(s).h == 0.5
 
 
 def test_rk45_max_steps_stops_at_last_accepted_step():
@@ -213,7 +214,7 @@ def test_max_steps_is_the_cap_and_can_be_set():
     s.step(0.1, n=4, method="euler", max_steps=4)
     assert s.t == pytest.approx(0.4, rel=1e-15)
     with pytest.raises(ValueError, match="max_steps"):
-        s.step(1e-3, n=integrators.MAX_STEPS + 1, method="rk4")
+        s.step(1e-3, n=methods.MAX_STEPS + 1, method="rk4")
     with pytest.raises(ValueError, match="max_steps"):
         s.step(1e-3, max_steps=0)
 
@@ -287,14 +288,14 @@ def test_field_raising_midrun_rk45_leaves_last_accepted_step():
     with pytest.raises(ValueError, match="field failed"):
         s.step(0.1, method="rk45", rtol=1e-9, atol=1e-12)
     assert 0.0 < s.t <= T_FAIL
-    t, h, x, v = s.t, s._state.h, s.x.copy(), s.v.copy()
+    t, h, x, v = s.t, state_of(s).h, s.x.copy(), s.v.copy()
     for k in range(1, 500):
         ref = _pulled(pull)
         with pytest.raises(fp.InstabilityError, match="max_steps"):
             ref.step(0.1, method="rk45", rtol=1e-9, atol=1e-12, max_steps=k)
         if ref.t >= t:
             break
-    assert ref.t == t and ref._state.h == h
+    assert ref.t == t and state_of(ref).h == h
     np.testing.assert_array_equal(ref.x, x)
     np.testing.assert_array_equal(ref.v, v)
 
@@ -366,12 +367,12 @@ def test_two_threads_give_the_bits_of_one(method):
 
 
 def test_cg_statistics_are_per_scene_and_per_thread():
-    integ = integrators.get("implicit_euler")
+    integ = methods.get("implicit_euler")
     alone = _implicit_pair()
     stats = []
     for s in alone:
         s.step(0.01, n=3, method="implicit_euler")
-        stats.append(s._state.method_data["implicit_euler.cg"])
+        stats.append(state_of(s).method_data["implicit_euler.cg"])
         assert (integ.last_iterations, integ.last_residual) == stats[-1]
     assert stats[0] != stats[1]
     pair = _implicit_pair()
@@ -387,5 +388,5 @@ def test_cg_statistics_are_per_scene_and_per_thread():
     for th in ths:
         th.join(DEADLINE)
     for j in range(2):
-        assert pair[j]._state.method_data["implicit_euler.cg"] == stats[j]
+        assert state_of(pair[j]).method_data["implicit_euler.cg"] == stats[j]
         assert seen[j] == stats[j]

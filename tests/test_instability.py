@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import integrators
+from fastparticles import methods
+from fastparticles.scene import state_of
 
 FIXED = [m for m in fp.methods() if m != "rk45"]
 
@@ -94,7 +95,7 @@ def test_growth_is_relative_not_absolute():
 @pytest.mark.parametrize("slice_", [None, 300])
 def test_fused_path_drag_instability(slice_, monkeypatch):
     if slice_:
-        monkeypatch.setattr(integrators.Guard, "SLICE", slice_)
+        monkeypatch.setattr(methods.Guard, "SLICE", slice_)
     # Forward Euler with drag: v *= (1 - k dt / m) per step, unstable for k dt / m > 2.
     def make():
         s = fp.Scene()
@@ -150,7 +151,7 @@ def test_rk45_state_and_h_restored():
     # Restored to a check that passed: the analytic e^(20 t) solution there.
     assert s.t == e.value.t and s.t < 100.0
     assert s.v[0, 0] == pytest.approx(math.exp(20 * s.t), rel=1e-3)
-    assert s._state.h is not None and s._state.h > 0
+    assert state_of(s).h is not None and state_of(s).h > 0
 
 
 def test_message_names_step_time_particle_cause_fix():
@@ -219,7 +220,7 @@ def test_stable_runs_identical_with_guard_on_and_off(method):
 @pytest.mark.parametrize("method", ["euler", "symplectic_euler"])
 def test_fused_identical_with_guard_on_and_off(method, slice_, monkeypatch):
     if slice_:  # several slices (the fused path guards slice by slice)
-        monkeypatch.setattr(integrators.Guard, "SLICE", slice_)
+        monkeypatch.setattr(methods.Guard, "SLICE", slice_)
     def make():
         s = fp.Scene()
         rng = np.random.default_rng(1)
@@ -258,11 +259,11 @@ def test_check_every_validated(bad):
 
 
 def test_default_check_interval():
-    assert integrators.CHECK_EVERY >= 1
+    assert methods.CHECK_EVERY >= 1
     s = spring_pair()
     with pytest.raises(fp.InstabilityError) as e:
         s.step(0.05, n=1000, method="symplectic_euler")
-    assert e.value.good_step % integrators.CHECK_EVERY == 0
+    assert e.value.good_step % methods.CHECK_EVERY == 0
 
 
 def test_nonfinite_at_start_is_reported():
@@ -318,7 +319,7 @@ def test_fused_steps_that_cannot_blow_up_skip_the_snapshot(method):
         a.step(dt, method=method)
     b.step(dt, n=40, method=method, check_every=0)
     assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
-    st = a._state
+    st = state_of(a)
     assert ("work", "guard.x") not in st._scratch  # no snapshot was ever needed
     xb, vb = st.scan_max
     assert np.abs(a.x).max() <= xb and np.abs(a.v).max() <= vb  # the bounds hold

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import integrators
+from fastparticles import methods
 from fastparticles.kernels import rk as krk
+from fastparticles.scene import state_of
 
 import naive_integrators as naive
 
@@ -138,7 +139,7 @@ def test_rk_step_matches_numpy(method):
     s.add(fp.Drag(0.2))
     s.add(fp.Springs(pairs, ks=ks, kd=kd, rest=rest))
     s.step(0.01, n=3, method=method)
-    integ = integrators.get(method)
+    integ = methods.get(method)
     A, b, c = integ.A or ((),), integ.b, integ.c
     n = len(mass)
 
@@ -202,10 +203,10 @@ def test_generic_euler_matches_fused_bits():
     s2, _, _ = drag_scene()
     s1.step(1e-3, n=50, method="euler")  # fused (independent particles)
     plan = s2.plan("euler")
-    assert integrators.get("euler").fused_with(plan)
-    sysm = integrators.ParticleSystem(plan, s2._state.f)
+    sysm = methods.ParticleSystem(plan, state_of(s2).f)
+    assert methods.get("euler").fused_with(sysm)
     for i in range(50):
-        integrators.get("euler").step(sysm, s2._state, i * 1e-3, 1e-3)
+        methods.get("euler").step(sysm, state_of(s2), i * 1e-3, 1e-3)
     assert np.array_equal(s1.x, s2.x) and np.array_equal(s1.v, s2.v)
 
 

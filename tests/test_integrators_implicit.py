@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import integrators
+from fastparticles import methods
 from fastparticles.kernels import implicit as kimp
 
 import naive_integrators as naive
@@ -133,7 +133,7 @@ def test_pcg_step_matches_dense_solve_with_pins_and_clamp():
     pinned[[2, 5]] = True
     v0 = s.v.copy()
     f0 = s.f.copy()
-    integ = integrators.get("implicit_euler")
+    integ = methods.get("implicit_euler")
     integ.cg_tol = 1e-12
     try:
         s.step(h, method="implicit_euler")

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
+from fastparticles.scene import state_of
 
 import naive_integrators as naive
 from test_integrators import drag_exact, drag_scene, pair_exact, pair_scene
@@ -44,7 +45,7 @@ def test_controller_matches_numpy_reference():
     y0 = np.concatenate([pair_scene().x.ravel(), pair_scene().v.ravel()])
     y, acc, rej, h = naive.dopri45(pair_F(), 0.0, y0, 3.0, 1e-7, 1e-9)
     assert tr.steps == acc
-    assert s._state.h == pytest.approx(h, rel=1e-6)  # err^(-1/5) of a cancelling sum
+    assert state_of(s).h == pytest.approx(h, rel=1e-6)  # err^(-1/5) of a cancelling sum
     np.testing.assert_allclose(s.x.ravel(), y[:6], rtol=1e-12, atol=1e-13)
 
 
@@ -52,7 +53,7 @@ def test_rejections_happen_and_are_handled():
     # A loose start step forced on a stiff-ish spring: the controller must reject,
     # shrink and still meet the tolerance.
     s = pair_scene(ks=400.0)
-    s._state.h = 0.5
+    state_of(s).h = 0.5
     s.run(1.0, method="rk45", rtol=1e-8, atol=1e-10)
     y0 = np.concatenate([pair_scene(ks=400.0).x.ravel(), pair_scene(ks=400.0).v.ravel()])
     y, acc, rej, _ = naive.dopri45(pair_F(400.0), 0.0, y0, 1.0, 1e-8, 1e-10, h=0.5)
@@ -86,7 +87,7 @@ def test_step_size_is_state_and_resumes():
     a, b = pair_scene(), pair_scene()
     a.run(2.0, method="rk45")
     b.run(1.0, method="rk45")
-    h = b._state.h
+    h = state_of(b).h
     assert h is not None and h > 0
     b.run(2.0, method="rk45")  # continues with the stored step, no new starting step
     assert np.abs(a.x - b.x).max() < 1e-6

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import stability
+from fastparticles import methods, stability
 
 Y_IMAG = {"symplectic_euler": 2.0, "verlet": 2.0, "rk4": 2 * math.sqrt(2)}
 
@@ -22,15 +22,15 @@ def chain(n, ks, m, kd=0.0):
 
 
 def test_limits_match_theory():
-    assert stability.limits("symplectic_euler") == (2.0, 2.0)
-    assert stability.limits("verlet") == (2.0, 2.0)
-    yi, yr = stability.limits("rk4")
+    assert stability.limits(methods.get("symplectic_euler")) == (2.0, 2.0)
+    assert stability.limits(methods.get("verlet")) == (2.0, 2.0)
+    yi, yr = stability.limits(methods.get("rk4"))
     assert yi == pytest.approx(2 * math.sqrt(2), rel=1e-8)
     # RK4 on the real axis: 1 + z + z^2/2 + z^3/6 + z^4/24 = 1 at z ~ -2.7853.
     assert yr == pytest.approx(2.785293563, rel=1e-8)
-    assert stability.limits("euler") == (0.0, 2.0)
-    assert stability.limits("midpoint")[0] == 0.0 and stability.limits("midpoint")[1] == 2.0
-    assert stability.limits("implicit_euler") == (math.inf, math.inf)
+    assert stability.limits(methods.get("euler")) == (0.0, 2.0)
+    assert stability.limits(methods.get("midpoint"))[0] == 0.0 and stability.limits(methods.get("midpoint"))[1] == 2.0
+    assert stability.limits(methods.get("implicit_euler")) == (math.inf, math.inf)
 
 
 @pytest.mark.parametrize("method", sorted(Y_IMAG))

@@ -8,7 +8,7 @@ from . import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR before numba loads)
 from . import builders
 from .errors import InstabilityError, StabilityWarning
 from .forces import Drag, ForceField, Gravity, Springs
-from .integrators import names as methods
+from . import methods  # fp.methods() lists the method names
 from .planes import Plane
 from .scene import Scene
 from .trajectory import Energy, Trajectory

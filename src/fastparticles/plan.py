@@ -1,8 +1,16 @@
 """Which stages a scene runs each step, built from what the scene contains.
 
-A force kind that is absent has no stage and launches no kernel; the plan is
-rebuilt whenever the scene changes.  ``str(plan)`` names only what runs.
+One Plan per scene contents (not per method): a force kind that is absent
+has no stage and launches no kernel; the plan is rebuilt whenever the scene
+changes.  The Plan owns every kernel launch of a step (the derivative, the
+fused free-particle runs, the fused update, the planes); methods reach it
+only through the system protocol (``methods.base.ParticleSystem``).
+``plan.describe(method)`` (and ``str`` of ``plan.view(method)``) names only
+what runs for that method; the plan reads the method's ``name`` and
+``fused_flag`` and imports no method module.
 """
+
+from collections import namedtuple
 
 import math
 
@@ -10,8 +18,16 @@ import numpy as np
 
 from .kernels import collisions as kc
 from .kernels import forces as kf
+from .kernels import fused as kfused
+from .kernels import guard as kguard
 
-__all__ = ["Plan"]
+__all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
+
+#: The planes as the adaptive method's contact events take them.
+Contacts = namedtuple("Contacts", "inv_mass pp pn kr mu")
+#: What implicit Euler's CG solve needs (``kernels.implicit.cg_solve``).
+ImplicitOperator = namedtuple(
+    "ImplicitOperator", "mass inv_mass kdrag count a b ks kd rest ptr spring sign")
 
 
 class _Springs:
@@ -85,16 +101,23 @@ class _Planes:
 class Plan:
     """The stages one scene runs, and the launches that run them.
 
-    Built by ``Scene``; integrators call :meth:`derivative`,
-    :meth:`before_step` and :meth:`after_step` and nothing else, so no force
-    code lives in an integrator.
+    Built by ``Scene`` once per scene contents; every method steps it through
+    ``methods.base.ParticleSystem``, which calls only the launches below, so
+    no force code lives in a method.
+
+    Parameters
+    ----------
+    model : Model
+    default : method object
+        The method ``str(plan)`` and ``plan.stages`` describe (a plain
+        ``scene.plan()``); ``describe(method)`` describes any other.
     """
 
-    def __init__(self, model, method=None):
+    def __init__(self, model, default):
         dt = model.dtype
         self.n = model.n
         self.dtype = dt
-        self.method = method
+        self.default = default
         self.mass = model.mass
         self.inv_mass = model.inv_mass
         g = np.sum([f.g for f in model.gravity], axis=0) if model.gravity else None
@@ -106,8 +129,14 @@ class Plan:
         self.fields = [f.fn for f in model.fields]
         self.planes = _Planes(model.planes, dt) if model.planes else None
         self.pins = np.flatnonzero(model.pinned) if model.pinned.any() else None
+        #: Analyses of this plan by other modules (``stability``), by key:
+        #: computed once per plan, and gone with it when the scene changes.
+        self.cache = {}
+        self._pick_kernels()
+
+    def _pick_kernels(self):
         # Serial kernels for small scenes: thread start-up costs more there.
-        n = self.n
+        n, dt = self.n, self.dtype
         self._clear = kf.clear.pick(n)
         self._gravity = kf.gravity.pick(n)
         self._drag = kf.drag.pick(n)
@@ -126,13 +155,36 @@ class Plan:
                          if sp is not None else
                          (np.zeros(n + 1, np.int64), np.zeros(0, np.int32), np.zeros(0, dt),
                           np.zeros(0, np.uint8), np.zeros(0, dt), np.zeros(0, dt)))
+        zero = dt.type(0)
+        self._g3 = self.gravity if self.gravity is not None else (zero, zero, zero)
+        self._k = self.drag if self.drag is not None else zero
+        p = self.planes if self.planes is not None else _Planes([], dt)
+        self._planes4 = (p.pp, p.pn, p.kr, p.mu)
 
-    # -- what runs ---------------------------------------------------------
+    # -- what the scene contains ------------------------------------------------
     @property
     def independent(self):
         """True when no force couples particles or depends on time: each
         particle can then be advanced on its own (time fusion)."""
         return self.springs is None and not self.fields
+
+    @property
+    def has_planes(self):
+        """Whether ``after_step`` may change the state (collision planes)."""
+        return self.planes is not None
+
+    @property
+    def velocity_dependent(self):
+        """Whether some force reads v (drag, spring damping, force fields)."""
+        s = self.springs
+        return bool(self.drag is not None or self.fields or (
+            s is not None and np.any(s.kd != 0)))
+
+    @property
+    def gravity_norm(self):
+        """``|g|`` [m/s^2], 0 without gravity."""
+        g = self.gravity
+        return math.hypot(*(float(q) for q in g)) if g is not None else 0.0
 
     def force_stages(self):
         out = []
@@ -146,44 +198,54 @@ class Plan:
             out.append("force_fields")
         return out
 
-    @property
-    def stages(self):
-        """Stage names in run order, for the plan's method (or the generic
-        explicit path when no method was given)."""
-        from .integrators import get
+    # -- what runs, for a method ----------------------------------------------
+    def fused_for(self, method):
+        """Whether ``method`` runs as one fused pass over this plan."""
+        return method.fused_flag is not None and self.independent
 
-        integ = get(self.method or "euler")
+    def stages_for(self, method):
+        """Stage names in run order for ``method``."""
         out = ["pins"] if self.pins is not None else []
-        if integ.fused_with(self):
-            out.append(f"fused_{integ.name}")
+        if self.fused_for(method):
+            out.append(f"fused_{method.name}")
             return out
-        out += ["clear_forces"] + self.force_stages() + ["gather_accel", integ.name]
+        out += ["clear_forces"] + self.force_stages() + ["gather_accel", method.name]
         if self.planes is not None:
             out.append("planes")
         return out
 
-    def __str__(self):
-        from .integrators import get
+    @property
+    def stages(self):
+        """Stage names in run order, for the plan's default method."""
+        return self.stages_for(self.default)
 
-        integ = get(self.method or "euler")
-        lines = [f"Plan: {self.n} particles, {self.dtype.name}, method {integ.name}"]
+    def describe(self, method):
+        """What runs each step for ``method``, one line per phase."""
+        lines = [f"Plan: {self.n} particles, {self.dtype.name}, method {method.name}"]
         if self.pins is not None:
             lines.append(f"  before each step: pins (hold {self.pins.size} particles)")
-        detail = {s: self._describe(s) for s in self.force_stages()}
+        detail = [self._describe(s) for s in self.force_stages()]
         planes = f"planes ({self.planes.count})" if self.planes is not None else None
-        if integ.fused_with(self):
-            parts = [detail[s] for s in self.force_stages()] + ([planes] if planes else [])
-            lines.append(f"  fused {integ.name}: one pass per particle over all steps: "
+        if self.fused_for(method):
+            parts = detail + ([planes] if planes else [])
+            lines.append(f"  fused {method.name}: one pass per particle over all steps: "
                          + (", ".join(parts) if parts else "free flight"))
             return "\n".join(lines)
-        chain = ["clear forces"] + [detail[s] for s in self.force_stages()] + ["a = f / m"]
+        chain = ["clear forces"] + detail + ["a = f / m"]
         lines.append("  derivative: " + " -> ".join(chain))
-        lines.append(f"  step: {integ.name}")
+        lines.append(f"  step: {method.name}")
         if planes:
             lines.append(f"  after each step: {planes}")
         return "\n".join(lines)
 
+    def __str__(self):
+        return self.describe(self.default)
+
     __repr__ = __str__
+
+    def view(self, method):
+        """This plan as seen by ``method`` (its ``str`` and ``stages``)."""
+        return PlanView(self, method)
 
     def _describe(self, stage):
         if stage == "gravity":
@@ -203,10 +265,8 @@ class Plan:
         (``forces.derivative_springs``), with the same bits as the stages.
         """
         if not self.fields:
-            zero = self.dtype.type(0)
-            gx, gy, gz = self.gravity if self.gravity is not None else (zero, zero, zero)
-            k = self.drag if self.drag is not None else zero
-            self._one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, k,
+            gx, gy, gz = self._g3
+            self._one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, self._k,
                            self.drag is not None, *self._csr, f, a)
             return
         self.derivative_stages(xs, vs, t, f, a)
@@ -229,13 +289,14 @@ class Plan:
         self._accel(f, self.inv_mass, a)
 
     def free_params(self):
-        """Gravity, drag and planes as the fused kernels take them
-        (absent ones as zeros / empty arrays)."""
-        zero = self.dtype.type(0)
-        g = self.gravity if self.gravity is not None else (zero, zero, zero)
-        k = self.drag if self.drag is not None else zero
-        p = self.planes if self.planes is not None else _Planes([], self.dtype)
-        return (*g, k, p.pp, p.pn, p.kr, p.mu)
+        """Gravity, drag and planes as the fused kernels take them (absent
+        ones as zeros / empty arrays): ``(gx, gy, gz, k, pp, pn, kr, mu)``,
+        for timing the kernels alone (``bench.threshold``)."""
+        return (*self._g3, self._k, *self._planes4)
+
+    def plane_params(self):
+        """The planes as the fused kernels take them, ``(pp, pn, kr, mu)``."""
+        return self._planes4
 
     def before_step(self, xs, vs):
         """Pinned particles hold still: their velocity is zeroed."""
@@ -256,3 +317,93 @@ class Plan:
             p = self.planes
             self._collide(xs, vs, self.inv_mass, p.pp, p.pn, p.kr, p.mu, self.v_rest(dt),
                           self.dtype.type(drift))
+
+    def free_run(self, xs, vs, dt, n, symplectic):
+        """``n`` time-fused explicit steps of independent particles
+        (``kernels.fused.explicit_free``).  Chunking a run in steps gives the
+        same bits as one call (every value goes through memory in the dtype
+        either way)."""
+        kernel = kfused.explicit_free.pick(self.n)
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], self.mass, self.inv_mass, *self._g3,
+               self._k, *self._planes4, self.v_rest(dt), self.dtype.type(dt), n, symplectic,
+               self.drag is not None)
+
+    def free_run_guarded(self, xs, vs, dt, n, symplectic, sx, sv, out0, out1, slice_size):
+        """:meth:`free_run` as one launch of ``kernels.guard.fused_guarded``:
+        slices of ``slice_size`` particles, each copied to the snapshot
+        ``sx, sv`` and scanned before and after its steps while in cache.
+        Returns ``(xmax0, vmax0, bad0, xmax1, vmax1, bad1)``."""
+        return kguard.fused_guarded.pick(self.n)(
+            xs, vs, sx, sv, self.mass, self.inv_mass, *self._g3, self._k, *self._planes4,
+            self.v_rest(dt), self.dtype.type(dt), n, symplectic, self.drag is not None,
+            slice_size, out0, out1)
+
+    def free_bounds(self, xmax, vmax, span):
+        """Bounds ``(max|x|, max|v|)`` after ``span`` [s] of free flight from
+        the maxima ``xmax``, ``vmax``: ``|v|`` grows by at most ``|g|`` per
+        second (drag and planes never add speed), ``|x|`` by at most twice
+        ``|v|`` (the contact and friction corrections); None when they would
+        not stay well inside the dtype's range."""
+        if self.planes is not None:
+            xmax = max(xmax, float(np.abs(self.planes.pp).max()))
+        vbound = vmax + self.gravity_norm * span
+        xbound = xmax + 2.0 * vbound * span
+        if not max(vbound, xbound) < math.sqrt(float(np.finfo(self.dtype).max)):
+            return None
+        return xbound, vbound
+
+    def fused_update(self, xs, vs, a, dt, symplectic):
+        """One explicit Euler update from the acceleration ``a`` and the
+        planes, in one pass (``kernels.fused.explicit_update``): the same
+        operations as the method's step and :meth:`after_step`."""
+        kernel = kfused.explicit_update.pick(self.n)
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], self.inv_mass,
+               *self._planes4, self.v_rest(dt), self.dtype.type(dt), symplectic)
+
+    def contacts(self):
+        """The planes for contact events (:class:`Contacts`), or None."""
+        p = self.planes
+        if p is None:
+            return None
+        return Contacts(self.inv_mass, p.pp, p.pn, p.kr, p.mu)
+
+    def implicit_operator(self):
+        """The arrays of implicit Euler's CG solve (:class:`ImplicitOperator`):
+        masses, drag, and the springs with their CSR incidence (empty
+        without springs)."""
+        op = self.cache.get("implicit_operator")
+        if op is None:
+            s, dt = self.springs, self.dtype
+            kdrag = self.drag if self.drag is not None else dt.type(0)
+            if s is not None:
+                op = ImplicitOperator(self.mass, self.inv_mass, kdrag, s.count, s.a, s.b, s.ks,
+                                      s.kd, s.rest, s.ptr, s.spring, s.sign)
+            else:
+                none = np.zeros(0, np.int64)
+                zero = np.zeros(0, dt)
+                op = ImplicitOperator(self.mass, self.inv_mass, kdrag, 0, none, none, zero,
+                                      zero, zero, np.zeros(self.n + 1, np.int64), none, zero)
+            self.cache["implicit_operator"] = op
+        return op
+
+
+class PlanView:
+    """A :class:`Plan` as seen by one method (``scene.plan(method)``): its
+    ``str`` and ``stages`` are that method's; everything else is the plan's
+    (one Plan, and one set of CSR structures, per scene contents)."""
+
+    def __init__(self, plan, method):
+        self.plan = plan
+        self.method = method
+
+    @property
+    def stages(self):
+        return self.plan.stages_for(self.method)
+
+    def __getattr__(self, name):
+        return getattr(self.plan, name)
+
+    def __str__(self):
+        return self.plan.describe(self.method)
+
+    __repr__ = __str__

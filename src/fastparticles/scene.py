@@ -1,6 +1,8 @@
 """Scene: owns the arrays, checks every input, builds the plan, calls it.
 
-It holds no physics: forces live in kernels, methods in ``integrators``.
+It holds no physics: forces live in ``forces`` and the kernels, methods in
+``methods``.  A method name is resolved here, once per call
+(``methods.get``), and the method object is passed down.
 Every public method checks all of its input before changing anything, so an
 error leaves the scene as it was.
 """
@@ -9,12 +11,14 @@ import numpy as np
 
 import warnings
 
-from . import _checks, integrators, stability
+from . import _checks, methods, stability
+from .guard import CHECK_EVERY, Guard
 from .errors import StabilityWarning
 from .forces import Drag, ForceField, Gravity, Springs
 from .kernels import energy as ke
 from .kernels import forces as kf
 from .model import Model
+from .methods import MAX_STEPS, ParticleSystem
 from .plan import Plan
 from .planes import Plane
 from .state import State
@@ -62,7 +66,8 @@ class Scene:
         self._dtype = _checks.dtype_choice(dtype)
         self._model = Model(self._dtype)
         self._state = State(self._dtype)
-        self._plans = {}
+        self._plan = None
+        self._stable = {}
 
     # -- building ------------------------------------------------------------
     def add_particles(self, x, v=None, mass=1.0):
@@ -243,7 +248,8 @@ class Scene:
         return idx
 
     def _changed(self):
-        self._plans.clear()
+        self._plan = None
+        self._stable.clear()
 
     # -- state ---------------------------------------------------------------
     @property
@@ -314,13 +320,20 @@ class Scene:
 
     # -- stepping ------------------------------------------------------------
     def plan(self, method=None):
-        """The stages this scene runs each step (for ``method``, if given)."""
-        if method is not None:
-            integrators.get(method)
-        plan = self._plans.get(method)
+        """The stages this scene runs each step (for ``method``, if given).
+
+        One :class:`~fastparticles.plan.Plan` per scene contents: with a
+        ``method`` the same plan is returned as that method sees it (its
+        ``str`` and ``stages`` are the method's)."""
+        integ = None if method is None else methods.get(method)
+        plan = self._plan
         if plan is None:
-            plan = self._plans[method] = Plan(self._model, method)
-        return plan
+            plan = self._plan = Plan(self._model, methods.get("euler"))
+        return plan if integ is None else plan.view(integ)
+
+    def _system(self):
+        """The plan as the methods step it."""
+        return ParticleSystem(self.plan(), self._state.f)
 
     def stable_dt(self, method):
         """The largest stable fixed step [s] of ``method`` for this scene (an
@@ -337,21 +350,20 @@ class Scene:
         limit of its own steps (it chooses them, so step/run do not warn for
         it).  Force fields are not included.  See ``fastparticles.stability``.
         """
-        integrators.get(method)
-        key = ("stable_dt", method)
-        got = self._plans.get(key)
+        integ = methods.get(method)
+        got = self._stable.get(integ.name)
         if got is None:
-            got = self._plans[key] = stability.stable_dt(self.plan(), method)
+            got = self._stable[integ.name] = stability.stable_dt(self.plan(), integ)
         return got
 
-    def _warn_dt(self, integ, dt, method):
+    def _warn_dt(self, integ, dt):
         if integ.adaptive:
             return
-        limit = self.stable_dt(method)
+        limit = self.stable_dt(integ.name)
         if dt > limit:
-            warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({method!r}) = {limit:.4g} s, "
-                          "the run is likely to blow up. "
-                          + stability.explain(self.plan(), method, dt),
+            warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({integ.name!r}) = "
+                          f"{limit:.4g} s, the run is likely to blow up. "
+                          + stability.explain(self.plan(), integ, dt),
                           StabilityWarning, stacklevel=3)
 
     @staticmethod
@@ -359,14 +371,14 @@ class Scene:
         return _checks.count(value, "check_every", low=0)
 
     def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
-             check_every=integrators.CHECK_EVERY, max_steps=integrators.MAX_STEPS):
+             check_every=CHECK_EVERY, max_steps=MAX_STEPS):
         """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
 
         An adaptive method (``rk45``) instead steps from ``t`` to exactly
         ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
         ``atol`` (ignored by fixed-step methods).
 
-        ``max_steps`` (default ``integrators.MAX_STEPS``) caps the steps of
+        ``max_steps`` (default ``methods.MAX_STEPS``) caps the steps of
         the call so that every call ends: ``n`` above it is a ValueError;
         an adaptive call that needs more accepted steps raises
         :class:`~fastparticles.InstabilityError` at the last accepted one.
@@ -374,7 +386,7 @@ class Scene:
         are those of one step.
 
         Every ``check_every`` steps and at the end the state is checked for
-        blow-up (non-finite values, or growth by ``integrators.GROWTH`` over
+        blow-up (non-finite values, or growth by ``guard.GROWTH`` over
         the call's starting scale); on failure the scene goes back to the last
         check that passed and :class:`~fastparticles.InstabilityError` is
         raised.  ``check_every=0`` turns the checks off.  A
@@ -383,7 +395,7 @@ class Scene:
         """
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
         n = _checks.count(n, "n")
-        integ = integrators.get(method)
+        integ = methods.get(method)
         check_every = self._check_every(check_every)
         max_steps = _checks.count(max_steps, "max_steps", low=1)
         if integ.adaptive:
@@ -393,20 +405,19 @@ class Scene:
                                  "smaller n or dt")
         elif n > max_steps:
             raise ValueError(f"n: {n} steps is above max_steps={max_steps} "
-                             "(integrators.MAX_STEPS by default); pass a larger max_steps "
+                             "(methods.MAX_STEPS by default); pass a larger max_steps "
                              "or take fewer, larger steps")
         if n:
-            self._warn_dt(integ, dt, method)
+            self._warn_dt(integ, dt)
         if integ.adaptive:
-            integ.advance(self.plan(method), self._state, dt, n, rtol=rtol, atol=atol,
+            integ.advance(self._system(), self._state, dt, n, rtol=rtol, atol=atol,
                           check_every=check_every, max_steps=max_steps)
         else:
-            integ.advance(self.plan(method), self._state, dt, n, check_every=check_every)
+            integ.advance(self._system(), self._state, dt, n, check_every=check_every)
         return self
 
     def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
-            rtol=1e-6, atol=1e-9, check_every=integrators.CHECK_EVERY,
-            max_steps=integrators.MAX_STEPS):
+            rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY, max_steps=MAX_STEPS):
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
 
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
@@ -429,7 +440,7 @@ class Scene:
         """
         t_end = _checks.scalar(t_end, "t_end")
         dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
-        integ = integrators.get(method)
+        integ = methods.get(method)
         if integ.adaptive:
             rtol, atol = _tolerances(rtol, atol)
         if record_every is not None:
@@ -444,23 +455,23 @@ class Scene:
         if integ.adaptive and record_every is None:
             n_steps = 0  # dt plays no part
         else:
-            n_steps = integrators.step_count(t_end - st.t, dt, max_steps)
+            n_steps = methods.step_count(t_end - st.t, dt, max_steps)
         every = record_every or max(n_steps, 1)
         chunks = [every] * (n_steps // every) + ([n_steps % every] if n_steps % every else [])
         if integ.adaptive:
-            chunks = integrators.record_times(st.t, t_end, dt, record_every)
+            chunks = methods.record_times(st.t, t_end, dt, record_every)
         k = len(chunks) + 1
         ts = np.empty(k)
         xs = np.empty((k, self.n, 3), self._dtype)
         vs = np.empty((k, self.n, 3), self._dtype) if record_v else None
-        plan = self.plan(method)
+        system = self._system()
         guard = None
         if t_end > st.t and (integ.adaptive or n_steps):
-            self._warn_dt(integ, dt, method)
+            self._warn_dt(integ, dt)
             if check_every:
                 span = (t_end - st.t) if integ.adaptive else n_steps * dt
-                guard = integrators.Guard(plan, st, method, None if integ.adaptive else dt,
-                                          span, check_every)
+                guard = Guard(system, st, integ, None if integ.adaptive else dt, span,
+                              check_every)
 
         def record(j):
             ts[j] = st.t
@@ -472,12 +483,12 @@ class Scene:
         if integ.adaptive:  # chunks are the target times; land on each
             n_steps = 0
             for j, target in enumerate(chunks, start=1):
-                n_steps += integ.advance_to(plan, st, target, rtol, atol, check_every=0,
+                n_steps += integ.advance_to(system, st, target, rtol, atol, check_every=0,
                                             guard=guard, max_steps=max_steps - n_steps)[0]
                 record(j)
         else:
             for j, c in enumerate(chunks, start=1):
-                integ.advance(plan, st, dt, c, check_every=0, guard=guard)
+                integ.advance(system, st, dt, c, check_every=0, guard=guard)
                 record(j)
         if guard is not None:
             guard.finish()

@@ -1,4 +1,4 @@
-"""Stable time-step estimates (NUMERICS.md, "Stable time steps").
+"""Stable time-step estimates (docs/numerics.md, "Stable time steps").
 
 The stiffest spring mode has angular frequency ``omega_max``, bounded by
 Gershgorin on ``M^-1/2 K M^-1/2``:
@@ -26,8 +26,12 @@ fifth-order step (Dormand-Prince: ``y_I ~ 1.0``, ``y_R ~ 3.31``); its
 controller chooses its own steps, so no warning is given for it.
 
 Force fields are not part of the estimate (their stiffness is unknown).
-The explicit Runge-Kutta limits are computed from each method's tableau,
-``R(z) = 1 + z b^T (I - z A)^-1 1``.
+Each method object carries its limits (``stability_limits``) or its Butcher
+tableau (``butcher``): the explicit Runge-Kutta limits are computed from it,
+``R(z) = 1 + z b^T (I - z A)^-1 1``, and so is the small-damping bound of a
+method with ``y_I = 0``: with ``|R(iy)|^2 = 1 + a y^p + ...``, a mode of
+rate ``c`` and frequency ``omega`` is stable for ``h < (c / (a omega^p))^(1/(p-1))``.
+This module imports no method module: the method object is passed in.
 """
 
 import math
@@ -39,7 +43,7 @@ __all__ = ["limits", "analysis", "stable_dt", "explain"]
 _LIMITS = {}
 
 
-def _rk_limits(A, b):
+def _R(A, b):
     s = len(b)
     Am = np.zeros((s, s))
     for i, row in enumerate(A):
@@ -49,6 +53,12 @@ def _rk_limits(A, b):
 
     def R(z):
         return 1 + z * bv @ np.linalg.solve(np.eye(s) - z * Am, one)
+
+    return R
+
+
+def _rk_limits(A, b):
+    R = _R(A, b)
 
     def first_exit(direction):
         ok = lambda y: abs(R(direction * y)) <= 1 + 1e-12  # noqa: E731
@@ -69,22 +79,43 @@ def _rk_limits(A, b):
     return first_exit(1j), first_exit(-1.0)
 
 
-def limits(method):
-    """``(y_I, y_R)``: the method's stability limits on the imaginary and
-    negative real axes (``inf`` for no limit)."""
-    got = _LIMITS.get(method)
-    if got is None:
-        from . import integrators
+def _imag_growth(A, b):
+    """``(p, 1/a)`` of ``|R(iy)|^2 = 1 + a y^p + ...`` for an explicit RK
+    tableau: the first non-zero coefficient above 1 of the polynomial
+    ``|R(iy)|^2``, ``R(z) = sum_k g_k z^k``, ``g_k = b^T A^(k-1) 1``."""
+    s = len(b)
+    Am = np.zeros((s, s))
+    for i, row in enumerate(A):
+        Am[i, :len(row)] = row
+    g = [1.0]
+    v = np.ones(s)
+    for _ in range(s):
+        g.append(float(np.dot(b, v)))
+        v = Am @ v
+    for p in range(2, 2 * s + 1, 2):
+        a = sum(g[j] * g[p - j] * (-1) ** ((j - (p - j)) // 2 % 2)
+                for j in range(p + 1) if j < len(g) and p - j < len(g))
+        if a != 0:
+            return p, 1.0 / a
+    return None
 
-        integ = integrators.get(method)
-        if method == "implicit_euler":
-            got = (math.inf, math.inf)
-        elif isinstance(integ, integrators.ExplicitRK):
-            got = _rk_limits(integ.A, integ.b)
-        else:  # symplectic Euler, Verlet: omega h < 2; drag: c h < 2
-            got = (2.0, 2.0)
-        _LIMITS[method] = got
+
+def _from_tableau(method, what):
+    A, b = method.butcher
+    key = (what, tuple(tuple(r) for r in A), tuple(b))
+    got = _LIMITS.get(key)
+    if got is None:
+        got = _LIMITS[key] = _rk_limits(A, b) if what == "limits" else _imag_growth(A, b)
     return got
+
+
+def limits(method):
+    """``(y_I, y_R)``: the stability limits of the method object ``method``
+    on the imaginary and negative real axes (``inf`` for no limit): its
+    ``stability_limits``, or computed from its Butcher tableau."""
+    if method.stability_limits is not None:
+        return method.stability_limits
+    return _from_tableau(method, "limits")
 
 
 class Analysis:
@@ -100,7 +131,7 @@ class Analysis:
         self.spring = None
         self.ks = self.kd = None
         self.drag = None
-        self.has_fields = bool(getattr(plan, "fields", None))
+        self.has_fields = bool(plan.fields)
         n = w.shape[0]
         if plan.drag is not None and n:
             self.drag = float(plan.drag)
@@ -138,10 +169,11 @@ class Analysis:
         if om > 0:
             if yI > 0:
                 out = min(out, yI / om)
-            elif method == "midpoint":
-                out = min(out, (4 * c / om**4) ** (1 / 3))
             else:
-                out = min(out, c / om**2)
+                # Unstable on the imaginary axis: the bound from the damping
+                # (c / omega^2 for Euler, (4 c / omega^4)^(1/3) for midpoint).
+                p, inv_a = _from_tableau(method, "growth")
+                out = min(out, (inv_a * c / om**p) ** (1 / (p - 1)))
         if c > 0:
             out = min(out, yR / c)
         return float(out)
@@ -150,22 +182,20 @@ class Analysis:
 def analysis(plan):
     """The plan's :class:`Analysis`, computed once per plan (a plan is rebuilt
     whenever its scene changes)."""
-    got = plan.__dict__.get("_stability")
+    got = plan.cache.get("stability")
     if got is None:
-        got = plan.__dict__["_stability"] = Analysis(plan)
+        got = plan.cache["stability"] = Analysis(plan)
     return got
 
 
 def stable_dt(plan, method):
-    """The stable-step estimate [s] of ``method`` for ``plan``."""
+    """The stable-step estimate [s] of the method object ``method`` for ``plan``."""
     return analysis(plan).stable_dt(method)
 
 
 def explain(plan, method, dt):
-    """A sentence on the likely cause of a blow-up and its fix."""
-    if not hasattr(plan, "inv_mass"):  # tracers: a flow field
-        return ("Likely cause: dt too large for the flow field, or a field that grows; "
-                "fix: a smaller dt or the adaptive method rk45.")
+    """A sentence on the likely cause of a blow-up of ``method`` (a method
+    object) with step ``dt`` [s] (None: adaptive) and its fix."""
     an = analysis(plan)
     sdt = an.stable_dt(method)
     parts = []
@@ -183,12 +213,12 @@ def explain(plan, method, dt):
     if dt is None:
         where = ""
     elif math.isinf(sdt):
-        where = f" dt = {dt:g} s has no stability limit from springs or drag for {method};"
+        where = f" dt = {dt:g} s has no stability limit from springs or drag for {method.name};"
     elif sdt == 0:
-        where = (f" {method} is unstable for any dt on undamped springs "
+        where = (f" {method.name} is unstable for any dt on undamped springs "
                  f"(stable_dt = 0);")
     else:
-        where = (f" dt = {dt:g} s is {dt / sdt:.3g} times scene.stable_dt({method!r}) = "
+        where = (f" dt = {dt:g} s is {dt / sdt:.3g} times scene.stable_dt({method.name!r}) = "
                  f"{sdt:.4g} s;")
     fix = "Fix: "
     if 0 < sdt < math.inf:

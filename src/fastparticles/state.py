@@ -29,9 +29,9 @@ class State:
         self.h = None
         #: (max |x|, max |v|) of the last guard scan of a time-fused call, or
         #: None; cleared whenever x or v are set, so that a fused call can
-        #: tell it cannot blow up (integrators.Guard.run_fused).
+        #: tell it cannot blow up (``guard.Guard.free_begin``).
         self.scan_max = None
-        #: Per-run data of the integrators (e.g. Verlet's reusable force,
+        #: Per-run data of the methods (e.g. Verlet's reusable force,
         #: implicit Euler's last CG statistics): on the state, not on the
         #: registry's shared method instances, so scenes stepped from two
         #: threads do not see each other's.

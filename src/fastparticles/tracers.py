@@ -1,15 +1,15 @@
 """Tracers: massless particles carried by a flow field, ``dx/dt = g(x, t)``.
 
 The first section of Witkin & Baraff's notes: integral curves of a vector
-field.  Tracers are stepped by the scene's integrators (``euler``,
-``midpoint``, ``rk4``, ``rk45``) through the same derivative interface:
-:class:`FieldSystem` is to a flow field what ``ParticleSystem`` is to a
-scene's plan.
+field.  Tracers are stepped by the scene's methods (``euler``,
+``midpoint``, ``rk4``, ``rk45``) through the same system protocol
+(``methods.base``): :class:`FieldSystem` is to a flow field what
+``ParticleSystem`` is to a scene's plan.
 """
 
 import numpy as np
 
-from . import _checks, integrators
+from . import _checks, methods
 from .kernels import flow
 from .state import State
 from .trajectory import Trajectory
@@ -18,12 +18,15 @@ __all__ = ["Tracers"]
 
 
 class FieldSystem:
-    """A flow field as a first-order system ``y = x``, ``F(y, t) = g(x, t)``."""
+    """A flow field as a first-order system ``y = x``, ``F(y, t) = g(x, t)``
+    (the system protocol of ``methods.base``, with no fused launches)."""
 
     rows = 3
     second_order = False
     alters_state = False
-    independent = False  # no fused particle kernels apply
+    fusable = False  # no fused particle kernels apply (no masses)
+    independent = False
+    velocity_dependent = False
 
     def __init__(self, fn, n, dtype):
         self.fn = fn
@@ -45,6 +48,21 @@ class FieldSystem:
 
     def after_step(self, state, dt, drift=0.0):
         pass
+
+    def contacts(self):
+        return None
+
+    # -- for the guard ----------------------------------------------------------
+    def reference_rates(self):
+        """No gravity, no springs: only the span sets the guard's scale."""
+        return 0.0, 0.0
+
+    def stable_dt(self, method):
+        return None  # a flow field's stiffness is unknown
+
+    def explain(self, method, dt):
+        return ("Likely cause: dt too large for the flow field, or a field that grows; "
+                "fix: a smaller dt or the adaptive method rk45.")
 
 
 class Tracers:
@@ -108,12 +126,12 @@ class Tracers:
         return self.n
 
     def _method(self, method):
-        integ = integrators.get(method)
+        integ = methods.get(method)
         integ.check_system(self._system)
         return integ
 
     def step(self, dt, n=1, method="rk4", rtol=1e-6, atol=1e-9,
-             max_steps=integrators.MAX_STEPS):
+             max_steps=methods.MAX_STEPS):
         """Advance ``n`` steps of ``dt`` [s]; ``rk45`` instead steps adaptively
         to exactly ``t + n dt`` under ``rtol``/``atol``.  ``max_steps`` as in
         ``Scene.step``: ``n`` above it is a ValueError, an adaptive call
@@ -132,14 +150,14 @@ class Tracers:
                           max_steps=max_steps)
         elif n > max_steps:
             raise ValueError(f"n: {n} steps is above max_steps={max_steps} "
-                             "(integrators.MAX_STEPS by default); pass a larger max_steps "
+                             "(methods.MAX_STEPS by default); pass a larger max_steps "
                              "or take fewer, larger steps")
         else:
             integ.advance(self._system, self._state, dt, n)
         return self
 
     def run(self, t_end, dt=1e-2, method="rk4", record_every=None, rtol=1e-6, atol=1e-9,
-            max_steps=integrators.MAX_STEPS):
+            max_steps=methods.MAX_STEPS):
         """Run to the absolute time ``t_end`` [s], recording positions at the
         start, every ``record_every`` steps of ``dt`` (for ``rk45``: at those
         times, landed on exactly) and at the end.  Returns a Trajectory.
@@ -157,8 +175,8 @@ class Tracers:
         if t_end < st.t:
             raise ValueError(f"t_end: must be >= the tracers' time t = {st.t!r}, got {t_end!r}")
         if not (integ.adaptive and record_every is None):
-            integrators.step_count(t_end - st.t, dt, max_steps)  # ValueError when absurd
-        targets = integrators.record_times(st.t, t_end, dt, record_every)
+            methods.step_count(t_end - st.t, dt, max_steps)  # ValueError when absurd
+        targets = methods.record_times(st.t, t_end, dt, record_every)
         ts = [st.t]
         frames = [st.xs.T.copy()]
         steps = 0

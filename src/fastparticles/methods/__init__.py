@@ -1,0 +1,38 @@
+"""The stepping methods and their registry.
+
+``get(name)`` gives the shared instance of a method; ``Scene`` resolves the
+name once per call and passes the method object down (nothing below it looks
+a name up).  Each method is written once against the system protocol
+(``methods.base``); see docs/design.md for the layering.
+
+The public ``fastparticles.methods()`` (the list of method names) is this
+module called: ``fp.methods()`` is ``fp.methods.names()``.
+"""
+
+import sys
+import types
+
+from ..guard import CHECK_EVERY, GROWTH, Guard
+from .base import MAX_STEPS, Method, ParticleSystem, record_times, step_count
+from .registry import get, names, register
+from . import explicit as _explicit  # noqa: F401  (registers euler .. verlet)
+from . import adaptive as _adaptive  # noqa: F401  (registers rk45)
+from . import implicit as _implicit  # noqa: F401  (registers implicit_euler)
+from .adaptive import MAX_REJECT, DormandPrince
+from .explicit import ExplicitRK
+from .implicit import ImplicitEuler
+
+__all__ = ["Method", "ExplicitRK", "DormandPrince", "ImplicitEuler", "ParticleSystem", "Guard",
+           "register", "get", "names", "record_times", "step_count", "CHECK_EVERY", "GROWTH",
+           "MAX_STEPS", "MAX_REJECT"]
+
+
+class _CallableModule(types.ModuleType):
+    """This module's type: calling it lists the method names."""
+
+    def __call__(self):
+        """Registered method names, in registration order."""
+        return names()
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -1,0 +1,34 @@
+"""The method registry: name -> the one shared instance of each method."""
+
+__all__ = ["register", "get", "names", "first_order_names"]
+
+_REGISTRY = {}
+
+
+def register(cls):
+    """Class decorator: add a method to the registry under its name."""
+    inst = cls()
+    _REGISTRY[inst.name] = inst
+    return cls
+
+
+def names():
+    """Registered method names, in registration order."""
+    return list(_REGISTRY)
+
+
+def first_order_names():
+    """Names of the methods that can step a first-order system (tracers)."""
+    return [n for n, m in _REGISTRY.items() if m.first_order_ok]
+
+
+def get(method):
+    """The method called ``method``; ValueError listing the valid ones."""
+    if not isinstance(method, str):
+        raise TypeError(f"method: must be a string, one of {', '.join(names())}; "
+                        f"got {type(method).__name__}")
+    try:
+        return _REGISTRY[method]
+    except KeyError:
+        raise ValueError(f"method: unknown method {method!r}; valid methods are "
+                         f"{', '.join(names())}") from None
