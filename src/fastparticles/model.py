@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from .forces import RECORDS
+
 __all__ = []
 
 
@@ -22,7 +24,8 @@ class Model:
         Every force and plane object added, in the order added (what
         ``Scene.forces``, ``Scene.planes`` and ``Scene.remove`` work from).
     gravity, drag, fields, planes : list
-        The force and plane objects added, by kind, in order.
+        The force and plane objects added, by kind, in order (one list per
+        force kind, named by its record's ``KIND``).
     springs : list of tuple
         One ``(pairs (M, 2) int64, ks, kd, rest)`` per spring set, arrays of
         shape (M,) in float64, ``rest`` resolved to lengths [m]; in the order
@@ -35,10 +38,8 @@ class Model:
         self.inv_mass = np.zeros(0, dtype)
         self.pinned = np.zeros(0, bool)
         self.items = []
-        self.gravity = []
-        self.drag = []
-        self.springs = []
-        self.fields = []
+        for record in RECORDS:  # gravity, drag, springs, fields, ... (Record.entry each)
+            setattr(self, record.KIND, [])
         self.planes = []
 
     @property

@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 
+from .forces import bind_stages
+from .forces.springs import SpringSet as _Springs  # noqa: F401  (its old home)
 from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused
@@ -28,65 +30,6 @@ Contacts = namedtuple("Contacts", "inv_mass pp pn kr mu")
 #: What implicit Euler's CG solve needs (``kernels.implicit.cg_solve``).
 ImplicitOperator = namedtuple(
     "ImplicitOperator", "mass inv_mass kdrag count a b ks kd rest ptr spring sign")
-
-
-class _Springs:
-    """All spring sets of a scene, concatenated, with the CSR incidence."""
-
-    def __init__(self, model, dtype):
-        sets = model.springs
-        pairs = np.concatenate([p for p, *_ in sets])
-        self.count = pairs.shape[0]
-        self.sets = len(sets)
-        self.a = np.ascontiguousarray(pairs[:, 0])
-        self.b = np.ascontiguousarray(pairs[:, 1])
-        self.ks = np.concatenate([s[1] for s in sets]).astype(dtype)
-        self.kd = np.concatenate([s[2] for s in sets]).astype(dtype)
-        self.rest = np.concatenate([s[3] for s in sets]).astype(dtype)
-        # CSR incidence: for particle i, entries ptr[i]:ptr[i+1] list its
-        # springs in spring order, sign +1 at end a and -1 at end b.
-        ends = np.concatenate([self.a, self.b])
-        springs = np.concatenate([np.arange(self.count)] * 2)
-        signs = np.concatenate([np.ones(self.count), -np.ones(self.count)]).astype(dtype)
-        order = np.lexsort((springs, ends))
-        self.spring = np.ascontiguousarray(springs[order])
-        self.sign = np.ascontiguousarray(signs[order])
-        self.ptr = np.zeros(model.n + 1, np.int64)
-        np.cumsum(np.bincount(ends, minlength=model.n), out=self.ptr[1:])
-        self._dtype = dtype
-        self._fs = None
-        # For the one-pass kernel (forces.derivative_springs): per incidence
-        # the other end, the rest length and an index into small (ks, kd)
-        # tables, so a step streams 13 bytes per incidence (float64) and
-        # writes no per-spring array.
-        idx = np.int32 if model.n < 2**31 else np.int64
-        other = np.concatenate([self.b, self.a])[order]
-        self.other = np.ascontiguousarray(other.astype(idx))
-        self.rest_inc = np.ascontiguousarray(self.rest[self.spring])
-        self.ks_t, self.kd_t, cls = self._tables(sets, dtype)
-        self.cls = np.ascontiguousarray(cls[self.spring])
-
-    @property
-    def fs(self):
-        """Per-spring force on end a, (3, M) [N]: scratch of the staged
-        derivative only (the one-pass kernel writes none), so allocated on
-        first use: 24 bytes per spring (float64) that most scenes never need."""
-        if self._fs is None:
-            self._fs = np.zeros((3, self.count), self._dtype)
-        return self._fs
-
-    def _tables(self, sets, dtype):
-        # One (ks, kd) class per spring set with uniform parameters; otherwise
-        # one class per spring.
-        if all(np.all(s[1] == s[1][0]) and np.all(s[2] == s[2][0]) for s in sets if len(s[0])):
-            live = [s for s in sets if len(s[0])]
-            ks = np.array([s[1][0] for s in live], dtype)
-            kd = np.array([s[2][0] for s in live], dtype)
-            cls = np.concatenate([np.full(len(s[0]), c) for c, s in enumerate(live)])
-        else:
-            ks, kd, cls = self.ks, self.kd, np.arange(self.count)
-        small = np.uint8 if ks.shape[0] <= 256 else np.int32
-        return np.ascontiguousarray(ks), np.ascontiguousarray(kd), cls.astype(small)
 
 
 class _Planes:
@@ -120,13 +63,16 @@ class Plan:
         self.default = default
         self.mass = model.mass
         self.inv_mass = model.inv_mass
-        g = np.sum([f.g for f in model.gravity], axis=0) if model.gravity else None
-        self.gravity = None if g is None or not np.any(g) else tuple(dt.type(c) for c in g)
-        k = sum(f.k for f in model.drag)
-        self.drag = dt.type(k) if k > 0 else None
-        self.springs = _Springs(model, dt) if model.springs and sum(
-            len(p) for p, *_ in model.springs) else None
-        self.fields = [f.fn for f in model.fields]
+        #: The force stages (``forces``), in stage order.
+        self.forces = bind_stages(model)
+        lanes = {st.lane: st for st in self.forces if st.lane is not None}
+        #: Whether the one-pass derivative kernel carries every force
+        #: (``kernels.forces.derivative_springs``: gravity, drag, springs).
+        self.one_pass = len(lanes) == len(self.forces)
+        # The fused kernels' parameters (None where the lane is absent).
+        self.gravity = lanes["gravity"].g if "gravity" in lanes else None
+        self.drag = lanes["drag"].k if "drag" in lanes else None
+        self.springs = lanes["springs"].set if "springs" in lanes else None
         self.planes = _Planes(model.planes, dt) if model.planes else None
         self.pins = np.flatnonzero(model.pinned) if model.pinned.any() else None
         #: Analyses of this plan by other modules (``stability``), by key:
@@ -138,15 +84,9 @@ class Plan:
         # Serial kernels for small scenes: thread start-up costs more there.
         n, dt = self.n, self.dtype
         self._clear = kf.clear.pick(n)
-        self._gravity = kf.gravity.pick(n)
-        self._drag = kf.drag.pick(n)
-        self._field = kf.field.pick(n)
         self._accel = kf.accel.pick(n)
         self._collide = kc.planes.pick(n)
-        if self.springs is not None:
-            self._spring_forces = kf.spring_forces.pick(self.springs.count)
-            self._spring_gather = kf.spring_gather.pick(n)
-        if not self.fields:
+        if self.one_pass:
             # One pass for the whole derivative; without springs its CSR is
             # empty (one launch instead of clear, gravity, drag and accel).
             self._one_pass = kf.derivative_springs.pick(n)
@@ -166,7 +106,7 @@ class Plan:
     def independent(self):
         """True when no force couples particles or depends on time: each
         particle can then be advanced on its own (time fusion)."""
-        return self.springs is None and not self.fields
+        return not any(st.couples or st.time_dependent for st in self.forces)
 
     @property
     def has_planes(self):
@@ -176,9 +116,7 @@ class Plan:
     @property
     def velocity_dependent(self):
         """Whether some force reads v (drag, spring damping, force fields)."""
-        s = self.springs
-        return bool(self.drag is not None or self.fields or (
-            s is not None and np.any(s.kd != 0)))
+        return any(st.velocity_dependent for st in self.forces)
 
     @property
     def gravity_norm(self):
@@ -187,21 +125,23 @@ class Plan:
         return math.hypot(*(float(q) for q in g)) if g is not None else 0.0
 
     def force_stages(self):
-        out = []
-        if self.gravity is not None:
-            out.append("gravity")
-        if self.drag is not None:
-            out.append("drag")
-        if self.springs is not None:
-            out.append("springs")
-        if self.fields:
-            out.append("force_fields")
-        return out
+        """The force stages' names, in stage order."""
+        return [st.name for st in self.forces]
+
+    def potential_energy(self, xs):
+        """Potential energy [J] of every force that has one, at ``xs``."""
+        pot = 0.0
+        for st in self.forces:
+            e = st.energy(xs, self.mass)
+            if e is not None:
+                pot += e
+        return pot
 
     # -- what runs, for a method ----------------------------------------------
     def fused_for(self, method):
-        """Whether ``method`` runs as one fused pass over this plan."""
-        return method.fused_flag is not None and self.independent
+        """Whether ``method`` runs as one fused pass over this plan: a fused
+        method, independent particles, every force in a lane of the kernel."""
+        return method.fused_flag is not None and self.independent and self.one_pass
 
     def stages_for(self, method):
         """Stage names in run order for ``method``."""
@@ -224,7 +164,7 @@ class Plan:
         lines = [f"Plan: {self.n} particles, {self.dtype.name}, method {method.name}"]
         if self.pins is not None:
             lines.append(f"  before each step: pins (hold {self.pins.size} particles)")
-        detail = [self._describe(s) for s in self.force_stages()]
+        detail = [st.describe() for st in self.forces]
         planes = f"planes ({self.planes.count})" if self.planes is not None else None
         if self.fused_for(method):
             parts = detail + ([planes] if planes else [])
@@ -247,24 +187,16 @@ class Plan:
         """This plan as seen by ``method`` (its ``str`` and ``stages``)."""
         return PlanView(self, method)
 
-    def _describe(self, stage):
-        if stage == "gravity":
-            return "gravity g = ({:g}, {:g}, {:g})".format(*self.gravity)
-        if stage == "drag":
-            return f"drag k = {self.drag:g}"
-        if stage == "springs":
-            return f"springs ({self.springs.count} in {self.springs.sets} set(s), CSR gather)"
-        return f"force fields ({len(self.fields)})"
-
     # -- the launches --------------------------------------------------------
     def derivative(self, xs, vs, t, f, a):
         """The notes' derivative evaluation at state (xs, vs, t): clear ``f``,
         let every force present add into it, gather ``a = f / m``.
 
-        Without force fields this is one pass over the particles
-        (``forces.derivative_springs``), with the same bits as the stages.
+        When every force has a lane in it (gravity, drag, springs) this is
+        one pass over the particles (``kernels.forces.derivative_springs``),
+        with the same bits as the stages.
         """
-        if not self.fields:
+        if self.one_pass:
             gx, gy, gz = self._g3
             self._one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, self._k,
                            self.drag is not None, *self._csr, f, a)
@@ -275,17 +207,8 @@ class Plan:
         """The derivative as separate stages, one kernel per force (the
         reference that the one-pass kernels are tested against)."""
         self._clear(f)
-        if self.gravity is not None:
-            gx, gy, gz = self.gravity
-            self._gravity(self.mass, gx, gy, gz, f)
-        if self.drag is not None:
-            self._drag(vs, self.drag, f)
-        if self.springs is not None:
-            s = self.springs
-            self._spring_forces(xs, vs, s.a, s.b, s.ks, s.kd, s.rest, s.fs)
-            self._spring_gather(s.fs, s.ptr, s.spring, s.sign, f)
-        for fn in self.fields:
-            self._field(xs, vs, t, fn, f)
+        for st in self.forces:
+            st.add_forces(xs, vs, t, f)
         self._accel(f, self.inv_mass, a)
 
     def free_params(self):

@@ -8,12 +8,12 @@ and ``scene.add(old.replace(...))``.
 import numpy as np
 
 from . import _checks
-from .forces import _frozen, _Immutable
+from .forces.base import Record, _frozen
 
 __all__ = ["Plane"]
 
 
-class Plane(_Immutable):
+class Plane(Record):
     """An infinite plane that particles collide with from its normal side.
 
     Parameters
@@ -39,6 +39,8 @@ class Plane(_Immutable):
 
     __slots__ = ("point", "normal", "restitution", "friction", "_normal_arg")
     _FIELDS = ("point", "normal", "restitution", "friction")
+    KIND = "planes"
+    FITS = ("point", "restitution", "friction")
 
     def __init__(self, point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0),
                  restitution=0.5, friction=0.0):

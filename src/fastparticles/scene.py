@@ -14,9 +14,8 @@ import warnings
 from . import _checks, methods, stability
 from .guard import CHECK_EVERY, Guard
 from .errors import StabilityWarning
-from .forces import Drag, ForceField, Gravity, Springs
+from .forces import RECORDS
 from .kernels import energy as ke
-from .kernels import forces as kf
 from .model import Model
 from .methods import MAX_STEPS, ParticleSystem
 from .plan import Plan
@@ -43,7 +42,8 @@ def _read_only(a):
     return np.frombuffer(memoryview(a).toreadonly(), a.dtype).reshape(a.shape)
 
 
-_ADDABLE = (Gravity, Drag, Springs, ForceField, Plane)
+#: What ``add`` accepts: every force kind's record, and planes.
+_ADDABLE = RECORDS + (Plane,)
 
 
 class Scene:
@@ -119,17 +119,7 @@ class Scene:
                              "once, so that remove(item) is unambiguous); to add it twice, "
                              "add a copy: scene.add(item.replace())")
         self._check_fits(item)
-        if isinstance(item, Gravity):
-            model.gravity.append(item)
-        elif isinstance(item, Drag):
-            model.drag.append(item)
-        elif isinstance(item, Springs):
-            model.springs.append(self._bind_springs(item))
-        elif isinstance(item, ForceField):
-            self._probe_field(item)
-            model.fields.append(item)
-        else:
-            model.planes.append(item)
+        getattr(model, item.KIND).append(item.entry(model.n, self._state.xs))
         model.items.append(item)
         self._changed()
         return item
@@ -170,14 +160,9 @@ class Scene:
             raise ValueError(f"remove: {item!r} is not in this scene (never added, or removed "
                              "already; an equal object is not the same one); scene.forces "
                              "and scene.planes list what is")
-        if isinstance(item, Springs):
-            # model.springs holds the bound sets in the order of the Springs items.
-            del model.springs[sum(isinstance(it, Springs) for it in model.items[:where])]
-        else:
-            kind = (model.gravity if isinstance(item, Gravity) else
-                    model.drag if isinstance(item, Drag) else
-                    model.fields if isinstance(item, ForceField) else model.planes)
-            del kind[next(i for i, it in enumerate(kind) if it is item)]
+        # Each kind's list is in the order of its records in model.items.
+        kind = type(item)
+        del getattr(model, item.KIND)[sum(type(it) is kind for it in model.items[:where])]
         del model.items[where]
         self._changed()
         return item
@@ -194,12 +179,9 @@ class Scene:
         """The Plane objects in the scene, in the order added; a tuple."""
         return tuple(it for it in self._model.items if isinstance(it, Plane))
 
-    _PARAMS = {Gravity: ("g",), Drag: ("k",), Springs: ("ks", "kd", "rest"),
-               Plane: ("point", "restitution", "friction")}
-
     def _check_fits(self, item):
         # A float64 parameter that is finite may still overflow a float32 scene.
-        for name in self._PARAMS.get(type(item), ()):
+        for name in item.FITS:
             value = getattr(item, name)
             if value is None:
                 continue
@@ -209,34 +191,6 @@ class Scene:
                 raise ValueError(f"{type(item).__name__}.{name}: overflows the scene's dtype "
                                  f"{self._dtype.name} (largest {np.finfo(self._dtype).max:.3g}); "
                                  "use smaller values or a float64 scene")
-
-    def _bind_springs(self, springs):
-        n = self._model.n
-        pairs = springs.pairs
-        if pairs.size and pairs.max() >= n:
-            s = int(np.argmax(pairs.max(axis=1) >= n))
-            raise ValueError(f"Springs.pairs: spring {s} names particle {int(pairs[s].max())}, "
-                             f"out of range for the scene's {n} particles "
-                             f"({f'valid: 0..{n - 1}' if n else 'none yet'}); "
-                             "add the particles first")
-        if springs.rest is None:
-            xs = self._state.xs.astype(np.float64)
-            rest = np.linalg.norm(xs[:, pairs[:, 0]] - xs[:, pairs[:, 1]], axis=0)
-        else:
-            rest = springs.rest
-        return (pairs, springs.ks, springs.kd, rest)
-
-    def _probe_field(self, field):
-        # Compile and call the user's function once, here, so that a wrong
-        # signature is a TypeError now and not an error in the middle of a step.
-        one = np.zeros((3, 1), self._dtype)
-        out = np.zeros((3, 1), self._dtype)
-        try:
-            kf.field.serial(one, one, 0.0, field.fn, out)
-        except Exception as exc:
-            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise TypeError("ForceField.fn: must take (x, v, t) with x and v (3,) arrays and "
-                            f"return a 3-tuple of numbers; calling it failed: {msg}") from None
 
     def pin(self, indices):
         """Pin particles: they keep their position whatever the forces."""
@@ -496,15 +450,9 @@ class Scene:
 
     def energy(self):
         """Kinetic, potential (gravity + springs) and total energy [J]."""
-        st, plan = self._state, self.plan()
+        st = self._state
         kin = ke.kinetic(st.vs, self._model.mass)
-        pot = 0.0
-        if plan.gravity is not None:
-            gx, gy, gz = (float(c) for c in plan.gravity)
-            pot += ke.gravity_potential(st.xs, self._model.mass, gx, gy, gz)
-        if plan.springs is not None:
-            s = plan.springs
-            pot += ke.spring_potential(st.xs, s.a, s.b, s.ks, s.rest)
+        pot = self.plan().potential_energy(st.xs)
         return Energy(kin, pot, kin + pot)
 
     # -- checkpoints -----------------------------------------------------------

@@ -120,45 +120,37 @@ def limits(method):
 
 class Analysis:
     """The stiffness of one plan: ``omega`` [rad/s], damping rate ``c``
-    [1/s], and where the stiffest mode sits (``particle``, ``spring``)."""
+    [1/s], and where the stiffest mode sits (``particle``, ``spring``),
+    from the stiffness of each force stage (``Stage.stiffness``)."""
 
     def __init__(self, plan):
         w = np.asarray(plan.inv_mass, np.float64)
-        self.omega = 0.0
-        self.c_drag = 0.0
-        self.c_spring = 0.0
-        self.particle = None
-        self.spring = None
-        self.ks = self.kd = None
-        self.drag = None
-        self.has_fields = bool(plan.fields)
         n = w.shape[0]
-        if plan.drag is not None and n:
-            self.drag = float(plan.drag)
-            self.c_drag = self.drag * float(w.max())
-        s = plan.springs
-        if s is not None and n:
-            a, b = s.a, s.b
-            ks = s.ks.astype(np.float64)
-            kd = s.kd.astype(np.float64)
-            wa, wb = w[a], w[b]
-            g = np.sqrt(wa * wb)
-            rows = np.bincount(a, ks * (wa + g), n) + np.bincount(b, ks * (wb + g), n)
-            drows = np.bincount(a, kd * (wa + g), n) + np.bincount(b, kd * (wb + g), n)
-            i = int(np.argmax(rows))
-            self.omega = math.sqrt(max(float(rows[i]), 0.0))
-            self.c_spring = float(drows.max())
-            if rows[i] > 0:
-                at = np.flatnonzero((a == i) | (b == i))
-                j = int(at[np.argmax(ks[at])])
-                self.particle, self.spring = i, j
-                self.ks, self.kd = float(ks[j]), float(kd[j])
-                self.pair = (int(a[j]), int(b[j]))
-                self.mass = float(plan.mass[i])
+        self.omega = 0.0
+        self.rate = 0.0
+        self.particle = self.spring = self.ks = self.kd = None
+        self.causes = []
+        rows = None
+        parts = [st.stiffness(w, plan.mass) for st in plan.forces] if n else []
+        for part in parts:
+            if part is None:
+                continue
+            self.rate += part.rate
+            if part.rows is not None:
+                rows = part.rows if rows is None else rows + part.rows
+            if part.detail is not None:
+                self.__dict__.update(part.detail)
+        if rows is not None:
+            self.omega = math.sqrt(max(float(rows.max()), 0.0))
+        # What sets omega first, then the others in stage order.
+        named = [p for p in parts if p is not None and p.cause is not None]
+        self.causes = ([p.cause for p in named if p.rows is not None]
+                       + [p.cause for p in named if p.rows is None])
 
     @property
     def c(self):
-        return self.c_drag + self.c_spring
+        """The damping rate [1/s]: drag and spring damping, summed."""
+        return self.rate
 
     def stable_dt(self, method):
         yI, yR = limits(method)
@@ -198,17 +190,7 @@ def explain(plan, method, dt):
     object) with step ``dt`` [s] (None: adaptive) and its fix."""
     an = analysis(plan)
     sdt = an.stable_dt(method)
-    parts = []
-    if an.spring is not None:
-        parts.append(f"the stiffest spring is spring {an.spring} (ks = {an.ks:g} N/m, "
-                     f"kd = {an.kd:g} N s/m, between particles {an.pair[0]} and {an.pair[1]}; "
-                     f"particle {an.particle} of mass {an.mass:g} kg), "
-                     f"omega_max = {an.omega:.4g} rad/s")
-    if an.drag is not None:
-        parts.append(f"drag k = {an.drag:g} kg/s on a lightest free mass gives a damping rate "
-                     f"{an.c_drag:.4g} 1/s")
-    if an.has_fields:
-        parts.append("force fields may add stiffness the estimate does not see")
+    parts = an.causes
     cause = "; ".join(parts) if parts else "no springs or drag limit the step"
     if dt is None:
         where = ""

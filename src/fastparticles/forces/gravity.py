@@ -1,0 +1,72 @@
+"""Uniform gravity: the record and its stage."""
+
+import math
+
+import numpy as np
+
+from .. import _checks
+from ..kernels import energy as ke
+from ..kernels import forces as kf
+from .base import Record, Stage, _frozen
+
+__all__ = ["Gravity"]
+
+
+class Gravity(Record):
+    """Uniform gravity, ``f_i += m_i g``.
+
+    Immutable once made (see the module's notes); ``g`` is a read-only copy.
+
+    Parameters
+    ----------
+    g : array_like, shape (3,)
+        Gravitational acceleration [m/s^2]; default ``(0, 0, -9.81)``.
+    """
+
+    __slots__ = ("g",)
+    _FIELDS = ("g",)
+    KIND = "gravity"
+    FITS = ("g",)
+
+    def __init__(self, g=(0.0, 0.0, -9.81)):
+        self._set(g=_frozen(_checks.vec3(g, "Gravity.g")))
+
+    def __repr__(self):
+        return f"Gravity(g={tuple(float(c) for c in self.g)})"
+
+
+class GravityStage(Stage):
+    """``f_i += m_i g`` with ``g`` the sum of every Gravity in the scene."""
+
+    name = "gravity"
+    lane = "gravity"
+
+    def __init__(self, g, mass):
+        self.g = g
+        self.mass = mass
+        self._kernel = kf.gravity.pick(mass.shape[0])
+
+    @classmethod
+    def bind(cls, entries, model):
+        if not entries:
+            return None
+        g = np.sum([f.g for f in entries], axis=0)
+        if not np.any(g):
+            return None
+        return cls(tuple(model.dtype.type(c) for c in g), model.mass)
+
+    @property
+    def norm(self):
+        """``|g|`` [m/s^2]."""
+        return math.hypot(*(float(c) for c in self.g))
+
+    def add_forces(self, xs, vs, t, f):
+        gx, gy, gz = self.g
+        self._kernel(self.mass, gx, gy, gz, f)
+
+    def describe(self):
+        return "gravity g = ({:g}, {:g}, {:g})".format(*self.g)
+
+    def energy(self, xs, mass):
+        gx, gy, gz = (float(c) for c in self.g)
+        return ke.gravity_potential(xs, mass, gx, gy, gz)
