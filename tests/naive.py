@@ -1,7 +1,7 @@
 """Plain NumPy references for every kernel, written for clarity, not speed.
 
 They work on (N, 3) arrays, the way users see the state, and follow the
-formulas of DESIGN.md / NUMERICS.md literally.
+formulas of docs/design.md / docs/numerics.md literally.
 """
 
 import numpy as np
@@ -50,7 +50,7 @@ def accel(f, inv_mass):
 
 
 def collide(x, v, inv_mass, planes, v_rest, drift=0.0):
-    """Point-plane response of NUMERICS.md, one particle and plane at a time.
+    """Point-plane response of docs/numerics.md, one particle and plane at a time.
 
     planes: list of (P, N, kr, mu) with N a unit vector.  ``drift``: the
     position gives back ``drift`` times the tangential velocity friction takes.

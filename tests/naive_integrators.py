@@ -57,7 +57,7 @@ def hairer_h0(F, t0, y0, f0, rtol, atol, span):
 
 
 def dopri45(F, t0, y0, t_end, rtol, atol, h=None):
-    """Adaptive Dormand-Prince 5(4) with NUMERICS.md's controller, written
+    """Adaptive Dormand-Prince 5(4) with docs/numerics.md's controller, written
     out plainly.  Returns (y, accepted, rejected, h_next)."""
     t, y = t0, y0.copy()
     f = F(t, y)

@@ -145,7 +145,7 @@ def test_fused_without_gravity(method):
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("method,parity", [("euler", -1), ("symplectic_euler", 1)])
 def test_fused_free_fall_closed_form(dtype, method, parity):
-    # x_n = x0 + n h v0 + G h^2 n(n +- 1)/2 (NUMERICS.md), for every particle.
+    # x_n = x0 + n h v0 + G h^2 n(n +- 1)/2 (docs/numerics.md), for every particle.
     rng = np.random.default_rng(3)
     n, h, steps = 700, 1e-3, 200
     x0 = rng.random((n, 3))

@@ -15,7 +15,7 @@ FIXED = [m for m in fp.methods() if m != "rk45"]
 
 
 def spring_pair(ks=1e4, stretch=0.1, m=1.0):
-    """Two masses on one undamped spring: omega^2 = 2 ks / m (NUMERICS.md)."""
+    """Two masses on one undamped spring: omega^2 = 2 ks / m (docs/numerics.md)."""
     s = fp.Scene()
     s.add_particles([[0.0, 0.0, 0.0], [1.0 + stretch, 0.0, 0.0]], mass=m)
     s.add(fp.Springs([[0, 1]], ks=ks, kd=0.0, rest=1.0))

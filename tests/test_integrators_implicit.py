@@ -91,7 +91,7 @@ def cloth_scene(nx=8, ks=1e4, kd=1.0, m=0.01):
 
 def test_stable_far_past_explicit_limit_on_cloth():
     s = cloth_scene()
-    # Gershgorin bound on omega_max for this cloth, as in NUMERICS.md
+    # Gershgorin bound on omega_max for this cloth, as in docs/numerics.md
     omega_max = np.sqrt(8 * 1e4 * 2 / 0.01)
     dt = 0.02
     assert omega_max * dt > 50

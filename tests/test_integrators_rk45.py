@@ -1,5 +1,5 @@
 """Adaptive Dormand-Prince 5(4): tolerance, landing on times, the controller
-against a plain NumPy implementation of NUMERICS.md, and scipy's RK45."""
+against a plain NumPy implementation of docs/numerics.md, and scipy's RK45."""
 
 import numpy as np
 import pytest

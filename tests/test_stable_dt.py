@@ -1,4 +1,4 @@
-"""scene.stable_dt(method) against the formulas of NUMERICS.md, computed
+"""scene.stable_dt(method) against the formulas of docs/numerics.md, computed
 here, and the StabilityWarning of step/run."""
 
 import math

@@ -9,27 +9,19 @@ error leaves the scene as it was.
 
 import numpy as np
 
-import warnings
-
-from . import _checks, methods, stability
-from .guard import CHECK_EVERY, Guard
-from .errors import StabilityWarning
+from . import _checks, methods
 from .forces import RECORDS
 from .kernels import energy as ke
 from .model import Model
-from .methods import MAX_STEPS, ParticleSystem
+from .methods import ParticleSystem
 from .plan import Plan
 from .planes import Plane
 from .state import State
-from .trajectory import Energy, Trajectory
+from .stepping import Stepping
+from .trajectory import Energy
 
 __all__ = ["Scene"]
 
-
-def _tolerances(rtol, atol):
-    rtol = _checks.scalar(rtol, "rtol", low=0.0, low_open=True, high=1.0)
-    atol = _checks.scalar(atol, "atol", low=0.0)
-    return rtol, atol
 
 def _read_only(a):
     """A view of ``a`` that cannot be made writeable again: its base is a
@@ -46,7 +38,7 @@ def _read_only(a):
 _ADDABLE = RECORDS + (Plane,)
 
 
-class Scene:
+class Scene(Stepping):
     """A particle system: point masses, the forces on them, collision planes.
 
     Parameters
@@ -288,165 +280,6 @@ class Scene:
     def _system(self):
         """The plan as the methods step it."""
         return ParticleSystem(self.plan(), self._state.f)
-
-    def stable_dt(self, method):
-        """The largest stable fixed step [s] of ``method`` for this scene (an
-        estimate; ``inf`` where there is no limit).
-
-        From the stiffest spring mode, ``omega_max^2 <= max_i sum_s ks_s (1/m_i
-        + 1/sqrt(m_i m_j))`` (``2 sqrt(ks/m)`` for a uniform chain), and the
-        damping rate of drag and spring damping, against the method's limits
-        on the imaginary and real axes: ``min(y_I / omega_max, y_R / c)``
-        with ``y_I = 2`` for symplectic Euler and Verlet, ``2 sqrt 2`` for
-        RK4, and ``y_R = 2`` for Euler (``k dt / m < 2``).  Forward Euler and
-        midpoint are unstable on any undamped spring (0 then);
-        ``implicit_euler`` has no limit (``inf``); for ``rk45`` it is the
-        limit of its own steps (it chooses them, so step/run do not warn for
-        it).  Force fields are not included.  See ``fastparticles.stability``.
-        """
-        integ = methods.get(method)
-        got = self._stable.get(integ.name)
-        if got is None:
-            got = self._stable[integ.name] = stability.stable_dt(self.plan(), integ)
-        return got
-
-    def _warn_dt(self, integ, dt):
-        if integ.adaptive:
-            return
-        limit = self.stable_dt(integ.name)
-        if dt > limit:
-            warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({integ.name!r}) = "
-                          f"{limit:.4g} s, the run is likely to blow up. "
-                          + stability.explain(self.plan(), integ, dt),
-                          StabilityWarning, stacklevel=3)
-
-    @staticmethod
-    def _check_every(value):
-        return _checks.count(value, "check_every", low=0)
-
-    def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
-             check_every=CHECK_EVERY, max_steps=MAX_STEPS):
-        """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
-
-        An adaptive method (``rk45``) instead steps from ``t`` to exactly
-        ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
-        ``atol`` (ignored by fixed-step methods).
-
-        ``max_steps`` (default ``methods.MAX_STEPS``) caps the steps of
-        the call so that every call ends: ``n`` above it is a ValueError;
-        an adaptive call that needs more accepted steps raises
-        :class:`~fastparticles.InstabilityError` at the last accepted one.
-        After any exception (a force field that raises included) x, v and t
-        are those of one step.
-
-        Every ``check_every`` steps and at the end the state is checked for
-        blow-up (non-finite values, or growth by ``guard.GROWTH`` over
-        the call's starting scale); on failure the scene goes back to the last
-        check that passed and :class:`~fastparticles.InstabilityError` is
-        raised.  ``check_every=0`` turns the checks off.  A
-        :class:`~fastparticles.StabilityWarning` is given when ``dt`` is above
-        :meth:`stable_dt`.
-        """
-        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
-        n = _checks.count(n, "n")
-        integ = methods.get(method)
-        check_every = self._check_every(check_every)
-        max_steps = _checks.count(max_steps, "max_steps", low=1)
-        if integ.adaptive:
-            rtol, atol = _tolerances(rtol, atol)
-            if n and not np.isfinite(self._state.t + n * dt):
-                raise ValueError(f"n: t + n * dt overflows (n={n}, dt={dt!r} s); use a "
-                                 "smaller n or dt")
-        elif n > max_steps:
-            raise ValueError(f"n: {n} steps is above max_steps={max_steps} "
-                             "(methods.MAX_STEPS by default); pass a larger max_steps "
-                             "or take fewer, larger steps")
-        if n:
-            self._warn_dt(integ, dt)
-        if integ.adaptive:
-            integ.advance(self._system(), self._state, dt, n, rtol=rtol, atol=atol,
-                          check_every=check_every, max_steps=max_steps)
-        else:
-            integ.advance(self._system(), self._state, dt, n, check_every=check_every)
-        return self
-
-    def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
-            rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY, max_steps=MAX_STEPS):
-        """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
-
-        Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
-        start, every ``record_every`` steps, and at the end.
-
-        An adaptive method (``rk45``) chooses its own steps under ``rtol`` and
-        ``atol`` (relative and absolute error per step, Hairer's norm) and
-        lands exactly on ``t_end`` and on each recorded time, which are those
-        a fixed-step run of ``dt`` would record (``t + j record_every dt``);
-        without ``record_every`` it records the start and ``t_end``.  The
-        controller's step size is kept in the scene's state between runs.
-        ``Trajectory.steps`` counts accepted steps.
-
-        Blow-up checks and the dt warning as in :meth:`step`; the checks span
-        the whole run (growth is judged against the state at its start).
-        ``max_steps`` as in :meth:`step`: a fixed-step run (or an adaptive
-        run's recording grid) of more than ``max_steps`` steps of ``dt`` is
-        a ValueError naming dt, and an adaptive run stops with
-        InstabilityError after that many accepted steps.
-        """
-        t_end = _checks.scalar(t_end, "t_end")
-        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
-        integ = methods.get(method)
-        if integ.adaptive:
-            rtol, atol = _tolerances(rtol, atol)
-        if record_every is not None:
-            record_every = _checks.count(record_every, "record_every", low=1)
-        if not isinstance(record_v, (bool, np.bool_)):
-            raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
-        check_every = self._check_every(check_every)
-        max_steps = _checks.count(max_steps, "max_steps", low=1)
-        st = self._state
-        if t_end < st.t:
-            raise ValueError(f"t_end: must be >= the scene's time t = {st.t!r}, got {t_end!r}")
-        if integ.adaptive and record_every is None:
-            n_steps = 0  # dt plays no part
-        else:
-            n_steps = methods.step_count(t_end - st.t, dt, max_steps)
-        every = record_every or max(n_steps, 1)
-        chunks = [every] * (n_steps // every) + ([n_steps % every] if n_steps % every else [])
-        if integ.adaptive:
-            chunks = methods.record_times(st.t, t_end, dt, record_every)
-        k = len(chunks) + 1
-        ts = np.empty(k)
-        xs = np.empty((k, self.n, 3), self._dtype)
-        vs = np.empty((k, self.n, 3), self._dtype) if record_v else None
-        system = self._system()
-        guard = None
-        if t_end > st.t and (integ.adaptive or n_steps):
-            self._warn_dt(integ, dt)
-            if check_every:
-                span = (t_end - st.t) if integ.adaptive else n_steps * dt
-                guard = Guard(system, st, integ, None if integ.adaptive else dt, span,
-                              check_every)
-
-        def record(j):
-            ts[j] = st.t
-            xs[j] = st.xs.T
-            if vs is not None:
-                vs[j] = st.vs.T
-
-        record(0)
-        if integ.adaptive:  # chunks are the target times; land on each
-            n_steps = 0
-            for j, target in enumerate(chunks, start=1):
-                n_steps += integ.advance_to(system, st, target, rtol, atol, check_every=0,
-                                            guard=guard, max_steps=max_steps - n_steps)[0]
-                record(j)
-        else:
-            for j, c in enumerate(chunks, start=1):
-                integ.advance(system, st, dt, c, check_every=0, guard=guard)
-                record(j)
-        if guard is not None:
-            guard.finish()
-        return Trajectory(t=ts, x=xs, v=vs, steps=n_steps)
 
     def energy(self):
         """Kinetic, potential (gravity + springs) and total energy [J]."""

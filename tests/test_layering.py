@@ -1,0 +1,97 @@
+"""The package's import structure: no cycle among module-level imports, and
+the layering of docs/design.md (kernels import only ``_jit`` and each other;
+``plan`` and ``stability`` import no method module; ``forces`` imports
+nothing above the kernels)."""
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+import fastparticles
+
+ROOT = pathlib.Path(fastparticles.__file__).parent
+
+
+def _modules():
+    out = {}
+    for p in sorted(ROOT.rglob("*.py")):
+        rel = p.relative_to(ROOT).with_suffix("")
+        parts = list(rel.parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(["fastparticles"] + parts)] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name, path):
+    """Modules of the package that ``name`` imports at module level."""
+    pkg = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    got = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")
+                base = base[:len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            cands = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            cands = [a.name for a in node.names]
+        else:
+            continue
+        got.update(c for c in cands if c in MODULES and c != name)
+    return got
+
+
+# Edges to a package that contains the importer are left out: Python
+# initialises every parent package before its submodules (``from .. import
+# _checks`` imports ``_checks``, not the whole package).
+GRAPH = {m: {d for d in _imports(m, p) if not m.startswith(d + ".")}
+         for m, p in MODULES.items()}
+
+
+def _reach(start):
+    seen, todo = set(), [start]
+    while todo:
+        for nxt in GRAPH[todo.pop()]:
+            if nxt not in seen:
+                seen.add(nxt)
+                todo.append(nxt)
+    return seen
+
+
+def test_no_import_cycle():
+    assert sorted(m for m in GRAPH if m in _reach(m)) == []
+
+
+@pytest.mark.parametrize("low, high", [
+    ("fastparticles.plan", "fastparticles.methods"),
+    ("fastparticles.stability", "fastparticles.methods"),
+    ("fastparticles.guard", "fastparticles.methods"),
+    ("fastparticles.forces", "fastparticles.plan"),
+    ("fastparticles.forces", "fastparticles.scene"),
+    ("fastparticles.methods", "fastparticles.scene"),
+])
+def test_lower_layer_does_not_import_higher(low, high):
+    bad = sorted(d for m in GRAPH if m == low or m.startswith(low + ".")
+                 for d in _reach(m) if d == high or d.startswith(high + "."))
+    assert bad == []
+
+
+def test_kernels_import_only_jit_and_kernels():
+    for m in GRAPH:
+        if m.startswith("fastparticles.kernels"):
+            assert all(d.startswith("fastparticles.kernels") or d == "fastparticles._jit"
+                       for d in GRAPH[m]), m
+
+
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if "kernels" not in m))
+def test_each_module_imports_alone(name):
+    subprocess.run([sys.executable, "-c", f"import {name}"], check=True, timeout=300)
