@@ -98,3 +98,16 @@ def test_plan_rebuilt_after_changes():
     assert "springs" in s.plan().stages
     s.add_particles([[9, 9, 9]])
     assert s.plan().n == 5
+
+
+def test_one_plan_per_scene_contents_shared_by_every_method():
+    # scene.plan(method) is the scene's one plan seen by that method: the
+    # same CSR structures, its own text and stages.
+    s = scene_with(fp.Springs([[0, 1], [1, 2]], ks=10.0), fp.Gravity(), n=3)
+    base = s.plan()
+    for m in fp.methods():
+        view = s.plan(m)
+        assert view.plan is base and view.springs is base.springs
+        assert view.stages[-1] == m and f"method {m}" in str(view)
+    s.add(fp.Drag(0.3))
+    assert s.plan() is not base and s.plan("rk4").plan is s.plan()

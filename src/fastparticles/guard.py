@@ -94,6 +94,7 @@ class Guard:
         self.steps = self.good = self.since = 0
         self.t_good, self.h_good = state.t, state.h
         self.vlim = self.xlim = None
+        self._bounds = None  # free_begin's analytic bounds, for free_plain_done
         if start:
             self._start(*self._scan_copy(state.xs, state.vs, self.sx, self.sv, self.out))
 

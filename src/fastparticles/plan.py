@@ -22,6 +22,7 @@ from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused
 from .kernels import guard as kguard
+from .planes import PlaneSet as _Planes
 
 __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
 
@@ -30,15 +31,6 @@ Contacts = namedtuple("Contacts", "inv_mass pp pn kr mu")
 #: What implicit Euler's CG solve needs (``kernels.implicit.cg_solve``).
 ImplicitOperator = namedtuple(
     "ImplicitOperator", "mass inv_mass kdrag count a b ks kd rest ptr spring sign")
-
-
-class _Planes:
-    def __init__(self, planes, dtype):
-        self.count = len(planes)
-        self.pp = np.array([p.point for p in planes], dtype=dtype).reshape(-1, 3)
-        self.pn = np.array([p.normal for p in planes], dtype=dtype).reshape(-1, 3)
-        self.kr = np.array([p.restitution for p in planes], dtype=dtype)
-        self.mu = np.array([p.friction for p in planes], dtype=dtype)
 
 
 class Plan:

@@ -8,9 +8,9 @@ and ``scene.add(old.replace(...))``.
 import numpy as np
 
 from . import _checks
-from .forces.base import Record, _frozen
+from .forces.base import Record, frozen
 
-__all__ = ["Plane"]
+__all__ = ["Plane", "PlaneSet"]
 
 
 class Plane(Record):
@@ -50,11 +50,11 @@ class Plane(Record):
         if scale == 0.0:
             raise ValueError("Plane.normal: must be a non-zero vector (it is normalised), "
                              "got (0, 0, 0)")
-        given = _frozen(n)
+        given = frozen(n)
         n = n / scale  # scaled first so the length cannot overflow or underflow
         self._set(
-            point=_frozen(p),
-            normal=_frozen(n / np.sqrt(np.dot(n, n))),
+            point=frozen(p),
+            normal=frozen(n / np.sqrt(np.dot(n, n))),
             restitution=_checks.scalar(restitution, "Plane.restitution", low=0.0, high=1.0),
             friction=_checks.scalar(friction, "Plane.friction", low=0.0),
             _normal_arg=given)
@@ -66,3 +66,16 @@ class Plane(Record):
         return (f"Plane(point={tuple(float(c) for c in self.point)}, "
                 f"normal={tuple(round(float(c), 6) for c in self.normal)}, "
                 f"restitution={self.restitution}, friction={self.friction})")
+
+
+class PlaneSet:
+    """A scene's planes as the kernels take them: points ``pp`` and unit
+    normals ``pn`` (P, 3), restitutions ``kr`` and frictions ``mu`` (P,),
+    in the scene's dtype."""
+
+    def __init__(self, planes, dtype):
+        self.count = len(planes)
+        self.pp = np.array([p.point for p in planes], dtype=dtype).reshape(-1, 3)
+        self.pn = np.array([p.normal for p in planes], dtype=dtype).reshape(-1, 3)
+        self.kr = np.array([p.restitution for p in planes], dtype=dtype)
+        self.mu = np.array([p.friction for p in planes], dtype=dtype)

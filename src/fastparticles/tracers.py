@@ -8,6 +8,7 @@ field.  Tracers are stepped by the scene's methods (``euler``,
 """
 
 import numpy as np
+from numba.core.registry import CPUDispatcher
 
 from . import _checks, methods
 from .kernels import flow
@@ -83,8 +84,6 @@ class Tracers:
     """
 
     def __init__(self, x0, field, dtype=np.float64, t0=0.0):
-        from numba.core.registry import CPUDispatcher
-
         dt = _checks.dtype_choice(dtype)
         x = _checks.points(x0, "x0", dt)
         if not isinstance(field, CPUDispatcher):

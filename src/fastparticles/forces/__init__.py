@@ -6,7 +6,7 @@
 adding a kind.
 """
 
-from .base import Record, Stage, Stiffness, _frozen
+from .base import Record, Stage, Stiffness
 from .drag import Drag, DragStage
 from .fields import FieldsStage, ForceField
 from .gravity import Gravity, GravityStage
@@ -20,9 +20,6 @@ KINDS = ((Gravity, GravityStage), (Drag, DragStage), (Springs, SpringsStage),
          (ForceField, FieldsStage))
 #: The record classes (what ``Scene.add`` accepts as forces).
 RECORDS = tuple(r for r, _ in KINDS)
-
-#: The old name of :class:`Record` (the base of the plane record too).
-_Immutable = Record
 
 
 def bind_stages(model):

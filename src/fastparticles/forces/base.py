@@ -43,7 +43,7 @@ from collections import namedtuple
 
 import numpy as np
 
-__all__ = ["Record", "Stage", "Stiffness"]
+__all__ = ["Record", "Stage", "Stiffness", "frozen"]
 
 #: A stage's contribution to the stable-step estimate (``stability``):
 #: ``rows`` (N,) Gershgorin row sums bounding omega^2 [1/s^2] (or None),
@@ -53,7 +53,7 @@ __all__ = ["Record", "Stage", "Stiffness"]
 Stiffness = namedtuple("Stiffness", "rows rate cause detail")
 
 
-def _frozen(arr):
+def frozen(arr):
     # A read-only view of a read-only array: ``setflags(write=True)`` on the
     # view then fails too (on an array that owns its data it would succeed).
     arr.setflags(write=False)

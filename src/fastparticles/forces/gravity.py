@@ -7,7 +7,7 @@ import numpy as np
 from .. import _checks
 from ..kernels import energy as ke
 from ..kernels import forces as kf
-from .base import Record, Stage, _frozen
+from .base import Record, Stage, frozen
 
 __all__ = ["Gravity"]
 
@@ -29,7 +29,7 @@ class Gravity(Record):
     FITS = ("g",)
 
     def __init__(self, g=(0.0, 0.0, -9.81)):
-        self._set(g=_frozen(_checks.vec3(g, "Gravity.g")))
+        self._set(g=frozen(_checks.vec3(g, "Gravity.g")))
 
     def __repr__(self):
         return f"Gravity(g={tuple(float(c) for c in self.g)})"

@@ -8,7 +8,7 @@ import numpy as np
 from .. import _checks
 from ..kernels import energy as ke
 from ..kernels import forces as kf
-from .base import Record, Stage, Stiffness, _frozen
+from .base import Record, Stage, Stiffness, frozen
 
 __all__ = ["Springs", "SpringSet"]
 
@@ -54,10 +54,10 @@ class Springs(Record):
                              "to itself; each spring needs two different particles")
         m = p.shape[0]
         self._set(
-            pairs=_frozen(p),
-            ks=_frozen(_checks.per_item(ks, "Springs.ks", m, np.float64, low=0.0)),
-            kd=_frozen(_checks.per_item(kd, "Springs.kd", m, np.float64, low=0.0)),
-            rest=None if rest is None else _frozen(
+            pairs=frozen(p),
+            ks=frozen(_checks.per_item(ks, "Springs.ks", m, np.float64, low=0.0)),
+            kd=frozen(_checks.per_item(kd, "Springs.kd", m, np.float64, low=0.0)),
+            rest=None if rest is None else frozen(
                 _checks.per_item(rest, "Springs.rest", m, np.float64, low=0.0)))
 
     def entry(self, n, xs):

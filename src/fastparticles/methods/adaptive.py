@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import InstabilityError
 from ..guard import CHECK_EVERY, Guard
 from ..kernels import rk as krk
-from .base import MAX_STEPS, Stages, _flat
+from .base import MAX_STEPS, Stages, flat
 from .explicit import ExplicitRK
 from .registry import register
 
@@ -30,7 +30,7 @@ class _Run:
         self.E = method.error_weights(system.dtype)
         self.w = Stages(system, state, method.name, 7)
         self.y1 = state.work(method.name + ".y1", self.w.y.shape)
-        self.y1f = _flat(self.y1)
+        self.y1f = flat(self.y1)
         self.combine = krk.combine.pick(system.n)
         self.est = state.work("rk45.est", (min(self.w.y0f.shape[0], krk.BLOCK),), np.float64)
         # Contact events (kernels.rk.contact_cut / contact_apply): the planes

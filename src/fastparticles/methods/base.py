@@ -29,7 +29,8 @@ from .. import stability
 from ..guard import CHECK_EVERY, Guard
 from .registry import first_order_names
 
-__all__ = ["Method", "ParticleSystem", "record_times", "step_count", "MAX_STEPS"]
+__all__ = ["Method", "ParticleSystem", "Stages", "flat", "record_times", "step_count",
+           "MAX_STEPS"]
 
 #: Default cap on the steps of one call (``max_steps=`` of ``Scene.step``,
 #: ``Scene.run`` and ``Tracers``): a fixed-step call that needs more is a
@@ -110,7 +111,7 @@ class ParticleSystem:
         return stability.explain(self.plan, method, dt)
 
 
-def _flat(a):
+def flat(a):
     return a.reshape(-1)
 
 
@@ -283,6 +284,6 @@ class Stages:
         self.y0 = state.work(name + ".y0", shape)
         self.y = state.work(name + ".y", shape)
         self.k = state.work(name + ".k", (count,) + shape)
-        self.y0f = _flat(self.y0)
-        self.yf = _flat(self.y)
+        self.y0f = flat(self.y0)
+        self.yf = flat(self.y)
         self.kf = self.k.reshape(count, -1)

@@ -5,7 +5,7 @@ import numpy as np
 
 from ..kernels import linalg
 from ..kernels import rk as krk
-from .base import Method, Stages, _flat
+from .base import Method, Stages, flat
 from .registry import register
 
 __all__ = ["ExplicitRK"]
@@ -93,8 +93,8 @@ class SymplecticEuler(Method):
         system.accel(state.xs, state.vs, t, a)
         ty = system.dtype.type
         axpy = linalg.axpy.pick(system.n)
-        axpy(ty(dt), _flat(a), _flat(state.vs))
-        axpy(ty(dt), _flat(state.vs), _flat(state.xs))
+        axpy(ty(dt), flat(a), flat(state.vs))
+        axpy(ty(dt), flat(state.vs), flat(state.xs))
 
 
 @register
