@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import integrators
+from fastparticles import methods
 from fastparticles.kernels import implicit as kimp
 
 import naive_integrators as naive
@@ -91,7 +91,7 @@ def cloth_scene(nx=8, ks=1e4, kd=1.0, m=0.01):
 
 def test_stable_far_past_explicit_limit_on_cloth():
     s = cloth_scene()
-    # Gershgorin bound on omega_max for this cloth, as in NUMERICS.md
+    # Gershgorin bound on omega_max for this cloth, as in docs/numerics.md
     omega_max = np.sqrt(8 * 1e4 * 2 / 0.01)
     dt = 0.02
     assert omega_max * dt > 50
@@ -133,7 +133,7 @@ def test_pcg_step_matches_dense_solve_with_pins_and_clamp():
     pinned[[2, 5]] = True
     v0 = s.v.copy()
     f0 = s.f.copy()
-    integ = integrators.get("implicit_euler")
+    integ = methods.get("implicit_euler")
     integ.cg_tol = 1e-12
     try:
         s.step(h, method="implicit_euler")

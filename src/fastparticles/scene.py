@@ -1,32 +1,27 @@
 """Scene: owns the arrays, checks every input, builds the plan, calls it.
 
-It holds no physics: forces live in kernels, methods in ``integrators``.
+It holds no physics: forces live in ``forces`` and the kernels, methods in
+``methods``.  A method name is resolved here, once per call
+(``methods.get``), and the method object is passed down.
 Every public method checks all of its input before changing anything, so an
 error leaves the scene as it was.
 """
 
 import numpy as np
 
-import warnings
-
-from . import _checks, integrators, stability
-from .errors import StabilityWarning
-from .forces import Drag, ForceField, Gravity, Springs
+from . import _checks, methods
+from .forces import RECORDS
 from .kernels import energy as ke
-from .kernels import forces as kf
 from .model import Model
+from .methods import ParticleSystem
 from .plan import Plan
 from .planes import Plane
 from .state import State
-from .trajectory import Energy, Trajectory
+from .stepping import Stepping
+from .trajectory import Energy
 
 __all__ = ["Scene"]
 
-
-def _tolerances(rtol, atol):
-    rtol = _checks.scalar(rtol, "rtol", low=0.0, low_open=True, high=1.0)
-    atol = _checks.scalar(atol, "atol", low=0.0)
-    return rtol, atol
 
 def _read_only(a):
     """A view of ``a`` that cannot be made writeable again: its base is a
@@ -39,10 +34,11 @@ def _read_only(a):
     return np.frombuffer(memoryview(a).toreadonly(), a.dtype).reshape(a.shape)
 
 
-_ADDABLE = (Gravity, Drag, Springs, ForceField, Plane)
+#: What ``add`` accepts: every force kind's record, and planes.
+_ADDABLE = RECORDS + (Plane,)
 
 
-class Scene:
+class Scene(Stepping):
     """A particle system: point masses, the forces on them, collision planes.
 
     Parameters
@@ -62,7 +58,8 @@ class Scene:
         self._dtype = _checks.dtype_choice(dtype)
         self._model = Model(self._dtype)
         self._state = State(self._dtype)
-        self._plans = {}
+        self._plan = None
+        self._stable = {}
 
     # -- building ------------------------------------------------------------
     def add_particles(self, x, v=None, mass=1.0):
@@ -114,17 +111,7 @@ class Scene:
                              "once, so that remove(item) is unambiguous); to add it twice, "
                              "add a copy: scene.add(item.replace())")
         self._check_fits(item)
-        if isinstance(item, Gravity):
-            model.gravity.append(item)
-        elif isinstance(item, Drag):
-            model.drag.append(item)
-        elif isinstance(item, Springs):
-            model.springs.append(self._bind_springs(item))
-        elif isinstance(item, ForceField):
-            self._probe_field(item)
-            model.fields.append(item)
-        else:
-            model.planes.append(item)
+        getattr(model, item.KIND).append(item.entry(model.n, self._state.xs))
         model.items.append(item)
         self._changed()
         return item
@@ -165,14 +152,9 @@ class Scene:
             raise ValueError(f"remove: {item!r} is not in this scene (never added, or removed "
                              "already; an equal object is not the same one); scene.forces "
                              "and scene.planes list what is")
-        if isinstance(item, Springs):
-            # model.springs holds the bound sets in the order of the Springs items.
-            del model.springs[sum(isinstance(it, Springs) for it in model.items[:where])]
-        else:
-            kind = (model.gravity if isinstance(item, Gravity) else
-                    model.drag if isinstance(item, Drag) else
-                    model.fields if isinstance(item, ForceField) else model.planes)
-            del kind[next(i for i, it in enumerate(kind) if it is item)]
+        # Each kind's list is in the order of its records in model.items.
+        kind = type(item)
+        del getattr(model, item.KIND)[sum(type(it) is kind for it in model.items[:where])]
         del model.items[where]
         self._changed()
         return item
@@ -189,12 +171,9 @@ class Scene:
         """The Plane objects in the scene, in the order added; a tuple."""
         return tuple(it for it in self._model.items if isinstance(it, Plane))
 
-    _PARAMS = {Gravity: ("g",), Drag: ("k",), Springs: ("ks", "kd", "rest"),
-               Plane: ("point", "restitution", "friction")}
-
     def _check_fits(self, item):
         # A float64 parameter that is finite may still overflow a float32 scene.
-        for name in self._PARAMS.get(type(item), ()):
+        for name in item.FITS:
             value = getattr(item, name)
             if value is None:
                 continue
@@ -204,34 +183,6 @@ class Scene:
                 raise ValueError(f"{type(item).__name__}.{name}: overflows the scene's dtype "
                                  f"{self._dtype.name} (largest {np.finfo(self._dtype).max:.3g}); "
                                  "use smaller values or a float64 scene")
-
-    def _bind_springs(self, springs):
-        n = self._model.n
-        pairs = springs.pairs
-        if pairs.size and pairs.max() >= n:
-            s = int(np.argmax(pairs.max(axis=1) >= n))
-            raise ValueError(f"Springs.pairs: spring {s} names particle {int(pairs[s].max())}, "
-                             f"out of range for the scene's {n} particles "
-                             f"({f'valid: 0..{n - 1}' if n else 'none yet'}); "
-                             "add the particles first")
-        if springs.rest is None:
-            xs = self._state.xs.astype(np.float64)
-            rest = np.linalg.norm(xs[:, pairs[:, 0]] - xs[:, pairs[:, 1]], axis=0)
-        else:
-            rest = springs.rest
-        return (pairs, springs.ks, springs.kd, rest)
-
-    def _probe_field(self, field):
-        # Compile and call the user's function once, here, so that a wrong
-        # signature is a TypeError now and not an error in the middle of a step.
-        one = np.zeros((3, 1), self._dtype)
-        out = np.zeros((3, 1), self._dtype)
-        try:
-            kf.field.serial(one, one, 0.0, field.fn, out)
-        except Exception as exc:
-            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise TypeError("ForceField.fn: must take (x, v, t) with x and v (3,) arrays and "
-                            f"return a 3-tuple of numbers; calling it failed: {msg}") from None
 
     def pin(self, indices):
         """Pin particles: they keep their position whatever the forces."""
@@ -243,7 +194,8 @@ class Scene:
         return idx
 
     def _changed(self):
-        self._plans.clear()
+        self._plan = None
+        self._stable.clear()
 
     # -- state ---------------------------------------------------------------
     @property
@@ -314,186 +266,26 @@ class Scene:
 
     # -- stepping ------------------------------------------------------------
     def plan(self, method=None):
-        """The stages this scene runs each step (for ``method``, if given)."""
-        if method is not None:
-            integrators.get(method)
-        plan = self._plans.get(method)
+        """The stages this scene runs each step (for ``method``, if given).
+
+        One :class:`~fastparticles.plan.Plan` per scene contents: with a
+        ``method`` the same plan is returned as that method sees it (its
+        ``str`` and ``stages`` are the method's)."""
+        integ = None if method is None else methods.get(method)
+        plan = self._plan
         if plan is None:
-            plan = self._plans[method] = Plan(self._model, method)
-        return plan
+            plan = self._plan = Plan(self._model, methods.get("euler"))
+        return plan if integ is None else plan.view(integ)
 
-    def stable_dt(self, method):
-        """The largest stable fixed step [s] of ``method`` for this scene (an
-        estimate; ``inf`` where there is no limit).
-
-        From the stiffest spring mode, ``omega_max^2 <= max_i sum_s ks_s (1/m_i
-        + 1/sqrt(m_i m_j))`` (``2 sqrt(ks/m)`` for a uniform chain), and the
-        damping rate of drag and spring damping, against the method's limits
-        on the imaginary and real axes: ``min(y_I / omega_max, y_R / c)``
-        with ``y_I = 2`` for symplectic Euler and Verlet, ``2 sqrt 2`` for
-        RK4, and ``y_R = 2`` for Euler (``k dt / m < 2``).  Forward Euler and
-        midpoint are unstable on any undamped spring (0 then);
-        ``implicit_euler`` has no limit (``inf``); for ``rk45`` it is the
-        limit of its own steps (it chooses them, so step/run do not warn for
-        it).  Force fields are not included.  See ``fastparticles.stability``.
-        """
-        integrators.get(method)
-        key = ("stable_dt", method)
-        got = self._plans.get(key)
-        if got is None:
-            got = self._plans[key] = stability.stable_dt(self.plan(), method)
-        return got
-
-    def _warn_dt(self, integ, dt, method):
-        if integ.adaptive:
-            return
-        limit = self.stable_dt(method)
-        if dt > limit:
-            warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({method!r}) = {limit:.4g} s, "
-                          "the run is likely to blow up. "
-                          + stability.explain(self.plan(), method, dt),
-                          StabilityWarning, stacklevel=3)
-
-    @staticmethod
-    def _check_every(value):
-        return _checks.count(value, "check_every", low=0)
-
-    def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
-             check_every=integrators.CHECK_EVERY, max_steps=integrators.MAX_STEPS):
-        """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
-
-        An adaptive method (``rk45``) instead steps from ``t`` to exactly
-        ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
-        ``atol`` (ignored by fixed-step methods).
-
-        ``max_steps`` (default ``integrators.MAX_STEPS``) caps the steps of
-        the call so that every call ends: ``n`` above it is a ValueError;
-        an adaptive call that needs more accepted steps raises
-        :class:`~fastparticles.InstabilityError` at the last accepted one.
-        After any exception (a force field that raises included) x, v and t
-        are those of one step.
-
-        Every ``check_every`` steps and at the end the state is checked for
-        blow-up (non-finite values, or growth by ``integrators.GROWTH`` over
-        the call's starting scale); on failure the scene goes back to the last
-        check that passed and :class:`~fastparticles.InstabilityError` is
-        raised.  ``check_every=0`` turns the checks off.  A
-        :class:`~fastparticles.StabilityWarning` is given when ``dt`` is above
-        :meth:`stable_dt`.
-        """
-        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
-        n = _checks.count(n, "n")
-        integ = integrators.get(method)
-        check_every = self._check_every(check_every)
-        max_steps = _checks.count(max_steps, "max_steps", low=1)
-        if integ.adaptive:
-            rtol, atol = _tolerances(rtol, atol)
-            if n and not np.isfinite(self._state.t + n * dt):
-                raise ValueError(f"n: t + n * dt overflows (n={n}, dt={dt!r} s); use a "
-                                 "smaller n or dt")
-        elif n > max_steps:
-            raise ValueError(f"n: {n} steps is above max_steps={max_steps} "
-                             "(integrators.MAX_STEPS by default); pass a larger max_steps "
-                             "or take fewer, larger steps")
-        if n:
-            self._warn_dt(integ, dt, method)
-        if integ.adaptive:
-            integ.advance(self.plan(method), self._state, dt, n, rtol=rtol, atol=atol,
-                          check_every=check_every, max_steps=max_steps)
-        else:
-            integ.advance(self.plan(method), self._state, dt, n, check_every=check_every)
-        return self
-
-    def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
-            rtol=1e-6, atol=1e-9, check_every=integrators.CHECK_EVERY,
-            max_steps=integrators.MAX_STEPS):
-        """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
-
-        Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
-        start, every ``record_every`` steps, and at the end.
-
-        An adaptive method (``rk45``) chooses its own steps under ``rtol`` and
-        ``atol`` (relative and absolute error per step, Hairer's norm) and
-        lands exactly on ``t_end`` and on each recorded time, which are those
-        a fixed-step run of ``dt`` would record (``t + j record_every dt``);
-        without ``record_every`` it records the start and ``t_end``.  The
-        controller's step size is kept in the scene's state between runs.
-        ``Trajectory.steps`` counts accepted steps.
-
-        Blow-up checks and the dt warning as in :meth:`step`; the checks span
-        the whole run (growth is judged against the state at its start).
-        ``max_steps`` as in :meth:`step`: a fixed-step run (or an adaptive
-        run's recording grid) of more than ``max_steps`` steps of ``dt`` is
-        a ValueError naming dt, and an adaptive run stops with
-        InstabilityError after that many accepted steps.
-        """
-        t_end = _checks.scalar(t_end, "t_end")
-        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
-        integ = integrators.get(method)
-        if integ.adaptive:
-            rtol, atol = _tolerances(rtol, atol)
-        if record_every is not None:
-            record_every = _checks.count(record_every, "record_every", low=1)
-        if not isinstance(record_v, (bool, np.bool_)):
-            raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
-        check_every = self._check_every(check_every)
-        max_steps = _checks.count(max_steps, "max_steps", low=1)
-        st = self._state
-        if t_end < st.t:
-            raise ValueError(f"t_end: must be >= the scene's time t = {st.t!r}, got {t_end!r}")
-        if integ.adaptive and record_every is None:
-            n_steps = 0  # dt plays no part
-        else:
-            n_steps = integrators.step_count(t_end - st.t, dt, max_steps)
-        every = record_every or max(n_steps, 1)
-        chunks = [every] * (n_steps // every) + ([n_steps % every] if n_steps % every else [])
-        if integ.adaptive:
-            chunks = integrators.record_times(st.t, t_end, dt, record_every)
-        k = len(chunks) + 1
-        ts = np.empty(k)
-        xs = np.empty((k, self.n, 3), self._dtype)
-        vs = np.empty((k, self.n, 3), self._dtype) if record_v else None
-        plan = self.plan(method)
-        guard = None
-        if t_end > st.t and (integ.adaptive or n_steps):
-            self._warn_dt(integ, dt, method)
-            if check_every:
-                span = (t_end - st.t) if integ.adaptive else n_steps * dt
-                guard = integrators.Guard(plan, st, method, None if integ.adaptive else dt,
-                                          span, check_every)
-
-        def record(j):
-            ts[j] = st.t
-            xs[j] = st.xs.T
-            if vs is not None:
-                vs[j] = st.vs.T
-
-        record(0)
-        if integ.adaptive:  # chunks are the target times; land on each
-            n_steps = 0
-            for j, target in enumerate(chunks, start=1):
-                n_steps += integ.advance_to(plan, st, target, rtol, atol, check_every=0,
-                                            guard=guard, max_steps=max_steps - n_steps)[0]
-                record(j)
-        else:
-            for j, c in enumerate(chunks, start=1):
-                integ.advance(plan, st, dt, c, check_every=0, guard=guard)
-                record(j)
-        if guard is not None:
-            guard.finish()
-        return Trajectory(t=ts, x=xs, v=vs, steps=n_steps)
+    def _system(self):
+        """The plan as the methods step it."""
+        return ParticleSystem(self.plan(), self._state.f)
 
     def energy(self):
         """Kinetic, potential (gravity + springs) and total energy [J]."""
-        st, plan = self._state, self.plan()
+        st = self._state
         kin = ke.kinetic(st.vs, self._model.mass)
-        pot = 0.0
-        if plan.gravity is not None:
-            gx, gy, gz = (float(c) for c in plan.gravity)
-            pot += ke.gravity_potential(st.xs, self._model.mass, gx, gy, gz)
-        if plan.springs is not None:
-            s = plan.springs
-            pot += ke.spring_potential(st.xs, s.a, s.b, s.ks, s.rest)
+        pot = self.plan().potential_energy(st.xs)
         return Energy(kin, pot, kin + pot)
 
     # -- checkpoints -----------------------------------------------------------
