@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from fastparticles import integrators
+from fastparticles import methods as integrators
 
 CHAIN = """
 [run]

@@ -55,7 +55,7 @@ def random_springs(rng, n, m):
 
 def csr(pairs, n, dtype):
     from fastparticles.model import Model
-    from fastparticles.plan import _Springs
+    from fastparticles.forces.springs import SpringSet as _Springs
 
     model = Model(np.dtype(dtype))
     model.mass = np.ones(n, dtype)

@@ -1,13 +1,14 @@
-"""Scene files: the schema of DESIGN.md, its errors, and the scenes built from it."""
+"""Scene files: the schema of the README and docs/design-io.md, its errors, and the scenes built from it."""
 
 import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import builders, integrators, scenefile
+from fastparticles import builders, scenefile
+from fastparticles import methods as integrators
 from fastparticles.scenefile import SceneFileError, build, loads
 
-# The example of DESIGN.md's "Command line contract", verbatim.
+# The scene-file example of the project's command-line contract, verbatim.
 DESIGN_EXAMPLE = """
 [scene]
 dtype = "float64"

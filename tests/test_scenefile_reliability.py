@@ -11,7 +11,8 @@ import threading
 import numpy as np
 import pytest
 
-from fastparticles import batch, cli, integrators, scenefile
+from fastparticles import batch, cli, scenefile
+from fastparticles import methods as integrators
 from fastparticles.scenefile import SceneFileError
 
 GRID = '[[particles]]\nkind = "grid"\nshape = [2, 1, 1]\nspacing = 1.0\n'
@@ -85,7 +86,7 @@ def test_one_step_cap_for_the_whole_run_in_validate_and_run(tmp_path, capsys):
     cap = integrators.MAX_STEPS
     path = write(tmp_path, "[run]\ndt = 1e-12\nt_end = 1.0\n" + GRID)
     msg = refused(path, "run.dt/run.t_end: t_end / dt = 1 s / 1e-12 s = 1e+12 steps, more "
-                        f"than the {cap} a run may take (fastparticles.integrators.MAX_STEPS)")
+                        f"than the {cap} a run may take (fastparticles.methods.MAX_STEPS)")
     assert "max_steps" not in msg
     rc_v, err_v = cli_stderr(capsys, "validate", path)
     rc_r, err_r = cli_stderr(capsys, "run", path)

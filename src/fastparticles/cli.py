@@ -63,7 +63,7 @@ def _count(low):
 
 def _run_options(p):
     """Options that override a scene file's [run] table (run and batch)."""
-    from .integrators import names
+    from .methods import names
 
     p.add_argument("--method", choices=names(), help="integrator (overrides [run] method)")
     p.add_argument("--dt", type=_positive_float, help="time step [s] (overrides [run] dt)")

@@ -17,7 +17,6 @@ import math
 import numpy as np
 
 from .forces import bind_stages
-from .forces.springs import SpringSet as _Springs  # noqa: F401  (its old home)
 from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused

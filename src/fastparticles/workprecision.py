@@ -30,7 +30,7 @@ import numpy as np
 
 from . import builders
 from .forces import Drag, Gravity, Springs
-from .integrators import names as method_names
+from .methods import names as method_names
 from .scene import Scene, model_of
 
 __all__ = ["run_work_precision", "PROBLEMS"]

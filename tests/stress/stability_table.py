@@ -4,7 +4,7 @@ A pair of unit masses on one undamped spring (``omega^2 = 2 ks / m``, which
 the Gershgorin estimate gives exactly) is stepped ``steps`` steps at
 ``y = omega dt``; the run is *unstable* when its energy grows by more than
 ``factor`` (or turns non-finite).  The boundary ``y*`` is found by bisection
-and compared with the imaginary-axis limit of NUMERICS.md (and with
+and compared with the imaginary-axis limit of docs/numerics.md (and with
 ``scene.stable_dt(method) * omega``).
 
 Run:  python tests/stress/stability_table.py [--steps N] [--markdown]

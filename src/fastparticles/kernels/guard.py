@@ -1,7 +1,7 @@
 """Blow-up guard: one pass over the (3, N) state that finds its scale and
 whether it is finite, optionally copying it to a snapshot in the same pass.
 
-The integrators (``integrators.Guard``) call these every K steps.  Each
+The blow-up guard (``guard.Guard``, through ``Plan.free_run_guarded``) calls these every K steps.  Each
 pass reads x and v once (and, with the copy, writes the snapshot once), so
 its cost is that of one memory pass over 6 values per particle (12 with the
 copy), taken once per K steps.

@@ -10,7 +10,7 @@ import os
 from dataclasses import dataclass, field
 
 from .. import _checks
-from .. import integrators as _integrators
+from .. import methods as _methods
 
 
 class SceneFileError(ValueError):
@@ -64,7 +64,7 @@ def _pin(v, name):
 
 
 def _method(v, name):
-    from ..integrators import names  # the registry decides, not this file
+    from ..methods import names  # the registry decides, not this file
     return _checks.choice(v, name, names())
 
 
@@ -151,17 +151,17 @@ def defaults(section):
 
 # -- [run] --------------------------------------------------------------------------
 #: Most steps a whole run may take: the Scene API's cap on one call
-#: (``fastparticles.integrators.MAX_STEPS``), here for the whole run (the
+#: (``fastparticles.methods.MAX_STEPS``), here for the whole run (the
 #: runner calls ``Scene.run`` once per record interval, so each call alone
 #: would pass).  A dt far too small for t_end is refused before anything runs.
-MAX_STEPS = _integrators.MAX_STEPS
+MAX_STEPS = _methods.MAX_STEPS
 
-_CAP = "fastparticles.integrators.MAX_STEPS"
+_CAP = "fastparticles.methods.MAX_STEPS"
 
 
 def _too_many_steps(steps, t_end, dt):
     return (f"t_end / dt = {t_end:g} s / {dt:g} s = {steps:.6g} steps, more than the "
-            f"{_integrators.MAX_STEPS} a run may take ({_CAP}); use a larger dt or a "
+            f"{_methods.MAX_STEPS} a run may take ({_CAP}); use a larger dt or a "
             "smaller t_end")
 
 
@@ -182,11 +182,11 @@ class RunSettings:
         """Fixed steps of ``dt`` from t = 0: ``steps``, or ``round(t_end / dt)``.
 
         Raises ``ValueError`` when that is more than the whole run may take
-        (``fastparticles.integrators.MAX_STEPS``, the cap the Scene API puts
+        (``fastparticles.methods.MAX_STEPS``, the cap the Scene API puts
         on one call) or not finite.  The message starts with the key to
         change (``steps:`` or ``t_end / dt``).
         """
-        cap = _integrators.MAX_STEPS
+        cap = _methods.MAX_STEPS
         if self.steps is not None:
             if self.steps > cap:
                 raise ValueError(f"steps: {self.steps} is more than the {cap} steps a run may "
