@@ -390,3 +390,20 @@ def test_cg_statistics_are_per_scene_and_per_thread():
     for j in range(2):
         assert state_of(pair[j]).method_data["implicit_euler.cg"] == stats[j]
         assert seen[j] == stats[j]
+
+
+@pytest.mark.parametrize("first, t_end", [(1e-300, 1.0), (1e-6, 1e4)])
+def test_rk45_step_kept_from_a_tiny_call_does_not_underflow(first, t_end):
+    # The controller's step is kept between calls; one from a call on a far
+    # smaller time scale was below the smallest step t can resolve, and the
+    # next run failed at once with "step size underflowed".
+    s = fp.Scene()
+    s.add_particles([[0.1, -0.2, 0.3]], v=[[1.5, 0.0, -2.0]])
+    s.add(fp.Gravity((0.0, 0.0, -3.0)))
+    s.step(first, n=1, method="rk45")
+    t0, x0, v0 = s.t, s.x[0].copy(), s.v[0].copy()
+    s.run(t_end, method="rk45", rtol=1e-9, atol=1e-12)
+    T = t_end - t0
+    want = x0 + v0 * T + 0.5 * np.array([0.0, 0.0, -3.0]) * T**2  # rk45 is exact here
+    np.testing.assert_allclose(s.x[0], want, rtol=1e-9)
+    assert s.t == t_end

@@ -263,11 +263,12 @@ class DormandPrince(ExplicitRK):
         if h is None or not h > 0:
             h = self._initial_step(system, run.w, t, t_end - t, rtol, atol)
             run.nfev += 1
-            # A first step below the smallest one t can resolve would stop the
-            # run at once (it happens when |v| dwarfs |x|, e.g. 1e150 m/s from
-            # the origin): start at that smallest step and let the controller
-            # judge it.
-            h = max(h, 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end)))
+        # A first step below the smallest one t can resolve would stop the
+        # run at once: a starting step when |v| dwarfs |x| (1e150 m/s from the
+        # origin), or a step kept from an earlier call on a much smaller time
+        # scale (or a checkpoint's): start at that smallest step and let the
+        # controller judge it.
+        h = max(h, 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end)))
         while run.t < t_end:
             if run.accepted >= max_steps:
                 raise run.fail(
