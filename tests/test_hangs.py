@@ -392,7 +392,7 @@ def test_cg_statistics_are_per_scene_and_per_thread():
         assert seen[j] == stats[j]
 
 
-@pytest.mark.parametrize("first, t_end", [(1e-300, 1.0), (1e-6, 1e4)])
+@pytest.mark.parametrize("first, t_end", [(1e-300, 1.0), (1e-6, 1e11)])
 def test_rk45_step_kept_from_a_tiny_call_does_not_underflow(first, t_end):
     # The controller's step is kept between calls; one from a call on a far
     # smaller time scale was below the smallest step t can resolve, and the
