@@ -407,3 +407,34 @@ def test_rk45_step_kept_from_a_tiny_call_does_not_underflow(first, t_end):
     want = x0 + v0 * T + 0.5 * np.array([0.0, 0.0, -3.0]) * T**2  # rk45 is exact here
     np.testing.assert_allclose(s.x[0], want, rtol=1e-9)
     assert s.t == t_end
+
+
+def test_one_scene_from_two_threads_at_once_is_refused_not_corrupted():
+    # Two threads stepping one scene lost steps silently (t = 0.249 instead
+    # of 0.4); a second concurrent call is now a RuntimeError, and no step is
+    # lost: t counts exactly the steps of the calls that ran.
+    x, pairs, _, _ = fp.builders.cloth((30, 30), spacing=0.02, origin=(0, 0, 1))
+    s = fp.Scene()
+    s.add_particles(x, mass=0.02)
+    s.add(fp.Springs(pairs, ks=80.0, kd=0.01))
+    s.add(fp.Gravity((0.0, 0.0, -4.0)))
+    ran = {"a": 0, "b": 0}
+    refused = []
+
+    def long_call():
+        s.step(1e-4, n=4000, method="verlet")
+        ran["a"] += 4000
+
+    a = threading.Thread(target=long_call)
+    a.start()
+    while a.is_alive():
+        try:
+            s.step(1e-4, n=3, method="verlet")
+            ran["b"] += 3
+        except RuntimeError as e:
+            assert "in use by another call" in str(e)
+            refused.append(e)
+    a.join()
+    assert refused, "the concurrent calls were never refused"
+    assert s.t == pytest.approx(1e-4 * (ran["a"] + ran["b"]), rel=1e-12)
+    s.step(1e-4, n=2, method="verlet")  # free again afterwards

@@ -17,7 +17,7 @@ from .methods import ParticleSystem
 from .plan import Plan
 from .planes import Plane
 from .state import State
-from .stepping import Stepping
+from .stepping import Stepping, exclusive
 from .trajectory import Energy
 
 __all__ = ["Scene"]
@@ -60,8 +60,10 @@ class Scene(Stepping):
         self._state = State(self._dtype)
         self._plan = None
         self._stable = {}
+        self._init_busy()
 
     # -- building ------------------------------------------------------------
+    @exclusive
     def add_particles(self, x, v=None, mass=1.0):
         """Add particles; returns their indices (int64 array).
 
@@ -93,6 +95,7 @@ class Scene(Stepping):
         self._changed()
         return np.arange(n0, n0 + k, dtype=np.int64)
 
+    @exclusive
     def add(self, item):
         """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it.
 
@@ -116,6 +119,7 @@ class Scene(Stepping):
         self._changed()
         return item
 
+    @exclusive
     def remove(self, item):
         """Remove a force or plane added earlier; returns it.
 
@@ -184,6 +188,7 @@ class Scene(Stepping):
                                  f"{self._dtype.name} (largest {np.finfo(self._dtype).max:.3g}); "
                                  "use smaller values or a float64 scene")
 
+    @exclusive
     def pin(self, indices):
         """Pin particles: they keep their position whatever the forces."""
         idx = _checks.indices(indices, "pin indices", self._model.n)

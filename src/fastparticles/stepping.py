@@ -7,6 +7,8 @@ state to the method's driver.  A base class of Scene, kept in its own module
 for size; it holds no physics.
 """
 
+import functools
+import threading
 import warnings
 
 import numpy as np
@@ -26,8 +28,31 @@ def _tolerances(rtol, atol):
     return rtol, atol
 
 
+def exclusive(fn):
+    """One call at a time per scene: a scene stepped or changed from two
+    Python threads at once would lose steps silently (the kernels release
+    the GIL), so a second concurrent call is a ``RuntimeError`` instead."""
+    @functools.wraps(fn)
+    def call(self, *args, **kwargs):
+        busy = self._busy
+        if not busy.acquire(blocking=False):
+            raise RuntimeError(
+                f"{type(self).__name__}.{fn.__name__}: the scene is in use by another call "
+                "(another Python thread, or a force field calling back into the scene); "
+                "step or change a scene from one thread at a time, or give each thread "
+                "its own scene")
+        try:
+            return fn(self, *args, **kwargs)
+        finally:
+            busy.release()
+    return call
+
+
 class Stepping:
     """Scene's stepping methods (see :class:`~fastparticles.scene.Scene`)."""
+
+    def _init_busy(self):
+        self._busy = threading.Lock()
 
     def stable_dt(self, method):
         """The largest stable fixed step [s] of ``method`` for this scene (an
@@ -67,6 +92,7 @@ class Stepping:
     def _check_every(value):
         return _checks.count(value, "check_every", low=0)
 
+    @exclusive
     def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
              check_every=CHECK_EVERY, max_steps=MAX_STEPS):
         """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
@@ -113,6 +139,7 @@ class Stepping:
             integ.advance(self._system(), self._state, dt, n, check_every=check_every)
         return self
 
+    @exclusive
     def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
             rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY, max_steps=MAX_STEPS):
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
