@@ -45,11 +45,8 @@ class Plane(Record):
     def __init__(self, point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0),
                  restitution=0.5, friction=0.0):
         p = _checks.vec3(point, "Plane.point")
-        n = _checks.vec3(normal, "Plane.normal")
+        n = _checks.direction(normal, "Plane.normal")
         scale = float(np.max(np.abs(n)))
-        if scale == 0.0:
-            raise ValueError("Plane.normal: must be a non-zero vector (it is normalised), "
-                             "got (0, 0, 0)")
         given = frozen(n)
         n = n / scale  # scaled first so the length cannot overflow or underflow
         self._set(
