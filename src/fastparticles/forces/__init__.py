@@ -2,7 +2,7 @@
 
 ``KINDS`` lists every kind as ``(record class, stage class)`` in stage order
 (the order of ``plan.stages`` and of the derivative's additions).  See
-``forces.base`` for the stage protocol and docs/adding-a-force.md for
+``forces.base`` for the stage protocol and docs/design.md ("Adding a force kind") for
 adding a kind.
 """
 

@@ -36,7 +36,7 @@ The stage protocol (:class:`Stage`):
 ``stiffness(w, mass)``
     a :class:`Stiffness` for ``stable_dt`` and the blow-up message, or None.
 
-See docs/adding-a-force.md for adding a kind.
+See docs/design.md, "Adding a force kind".
 """
 
 from collections import namedtuple
