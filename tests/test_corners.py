@@ -76,15 +76,17 @@ def unit(nrm):
 
 def worst(s, planes):
     """min over particles and planes of N.(x - P) / tol, tol a few ulps of the
-    magnitudes involved (>= -1 passes)."""
+    magnitudes involved (>= -1 passes; a point exactly on a plane through
+    the origin, 0 / 0, passes; NaN fails)."""
     eps = np.finfo(s.x.dtype).eps
     x = s.x.astype(np.float64)
-    w = np.inf
+    w = [np.inf]
     for p, nrm in planes:
         d = (x - p) @ unit(nrm)
         tol = 32 * eps * (np.abs(x).sum(axis=1) + np.abs(p).sum())
-        w = min(w, float((d / tol).min()))
-    return w
+        with np.errstate(divide="ignore"):
+            w.append(np.where(d >= 0, 0.0, d / tol).min())
+    return float(np.min(w))
 
 
 def paths(method):
@@ -228,3 +230,96 @@ def test_fused_and_generic_paths_agree_in_corners(kind, method):
     for s in (a, b):
         s.step(2e-3, n=50, method=method)
     assert a.x.tobytes() == b.x.tobytes() and a.v.tobytes() == b.v.tobytes()
+
+
+# -- apexes through the origin: the nearest point is (about) 0 ------------------
+def funnel_planes():
+    """Three planes through the origin whose allowed region is a cone with
+    its apex at the origin (normals tilted 64 degrees from +z, 120 degrees
+    apart in azimuth, roughly)."""
+    return [(np.zeros(3), unit((0.9 * np.cos(a), 0.9 * np.sin(a), 0.44)))
+            for a in (0.0, 2.1, 4.2)]
+
+
+def acute_wedge_planes():
+    """A very acute V through the y axis: opening about 20 degrees."""
+    return [(np.zeros(3), np.array((sg * np.sin(1.4), 0.0, np.cos(1.4)))) for sg in (1, -1)]
+
+
+def drop(planes, x, kr, g=(0.0, 0.0, -9.81), v=None):
+    s = fp.Scene()
+    x = np.atleast_2d(x)
+    s.add_particles(x, v=np.zeros_like(x) if v is None else v, mass=0.7)
+    if g is not None:
+        s.add(fp.Gravity(g))
+    for p, nrm in planes:
+        s.add(fp.Plane(point=p, normal=nrm, restitution=kr, friction=0.0))
+    return s
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_funnel_apex_at_origin_every_step(method):
+    """A particle dropped into a 3-plane funnel with its apex at the origin
+    (restitution 0) ends at the apex, where the scale ``|x|`` of the
+    rounding tolerance goes to 0: after every step it is on the allowed
+    side of all three planes within a few ulps of its own magnitude."""
+    planes = funnel_planes()
+    s = drop(planes, [0.01, 0.02, 0.3], 0.0)
+    for _ in range(300):
+        s.step(2e-3, n=1, method=method)
+        assert worst(s, planes) >= -1.0
+    # The only allowed point below every start height reached at rest: the apex.
+    assert np.abs(s.x[0]).max() < 1e-6
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_acute_wedge_apex_at_origin_every_step(method):
+    """A particle dropped into a 20 degree V whose edge is the y axis
+    (restitution 0.8, steps of 1 cm of free fall and more): on the allowed
+    side after every step, within a few ulps of its own magnitude."""
+    planes = acute_wedge_planes()
+    s = drop(planes, [0.0, 0.0, 0.5], 0.8)
+    for _ in range(300):
+        s.step(1e-2, n=1, method=method)
+        assert worst(s, planes) >= -1.0
+
+
+@pytest.mark.parametrize("kr", [1.0, 0.8])
+@pytest.mark.parametrize("method", METHODS)
+def test_acute_wedge_contacts_add_no_energy(method, kr):
+    """Without gravity kinetic energy is the total: particles thrown into the
+    20 degree V through the origin (restitution <= 1) never gain speed."""
+    planes = acute_wedge_planes()
+    rng = np.random.default_rng(17)
+    n = 200
+    x = np.column_stack([rng.uniform(-0.01, 0.01, n), rng.uniform(-1, 1, n),
+                         0.1 + 0.2 * rng.random(n)])
+    v = np.column_stack([rng.normal(0, 1.0, n), rng.normal(0, 0.5, n), -3.0 - rng.random(n)])
+    s = drop(planes, x, kr, g=None, v=v)
+    k0 = (s.v ** 2).sum(axis=1)
+    for _ in range(100):
+        s.step(1e-2, n=1, method=method)
+        k = (s.v ** 2).sum(axis=1)
+        assert np.all(k <= k0 * (1 + 1e-12) + 1e-300)
+        k0 = k
+        assert worst(s, planes) >= -1.0
+
+
+def test_rk45_acute_wedge_under_gravity_gains_no_energy():
+    """rk45 resolves impacts inside the step: 200 particles bouncing
+    elastically in the 20 degree V under gravity keep kinetic plus potential
+    energy (no growth beyond rounding, no blow-up) and stay on the allowed
+    side."""
+    planes = acute_wedge_planes()
+    rng = np.random.default_rng(3)
+    n = 200
+    x = np.column_stack([rng.uniform(-0.02, 0.02, n), rng.uniform(-1, 1, n),
+                         0.3 + 0.3 * rng.random(n)])
+    g = 9.81
+    s = drop(planes, x, 1.0)
+    energy = lambda: 0.5 * (s.v ** 2).sum(axis=1) + g * s.x[:, 2]  # noqa: E731
+    e0 = energy()
+    for _ in range(100):
+        s.step(1e-2, n=1, method="rk45")
+        assert np.all(energy() <= e0 + 1e-9 * (1 + np.abs(e0)))
+        assert worst(s, planes) >= -1.0

@@ -131,6 +131,53 @@ def _proj1(qx, qy, qz, ax, ay, az, ba):
 
 
 @jit
+def _cross(ax, ay, az, bx, by, bz):
+    """a x b."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@jit
+def _on1(qx, qy, qz, ax, ay, az, ba):
+    """q projected onto the plane ``a.y = ba`` (unit a) as
+    ``ba a + a x (q x a)``: the part along the plane is a cross product,
+    whose dot with a is rounding of its own size, so the result is on the
+    plane within a few ulps of itself (``q - (a.q - ba) a`` leaves eps |q|,
+    which is not small against a result near 0)."""
+    ux, uy, uz = _cross(qx, qy, qz, ax, ay, az)
+    wx, wy, wz = _cross(ax, ay, az, ux, uy, uz)
+    return ba * ax + wx, ba * ay + wy, ba * az + wz
+
+
+@jit
+def _on2(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, det):
+    """q projected onto the line ``a.y = ba, b.y = bb`` (unit a, b;
+    ``det = 1 - (a.b)^2 > 0``) as the line's point nearest the origin (from
+    the right-hand sides alone) plus q's part along the direction ``a x b``:
+    on both planes within a few ulps of the result itself, even where the
+    result is near 0 (an edge through the origin)."""
+    c = ax * bx + ay * by + az * bz
+    la = (ba - c * bb) / det
+    lb = (bb - c * ba) / det
+    dx, dy, dz = _cross(ax, ay, az, bx, by, bz)
+    t = (dx * qx + dy * qy + dz * qz) / (dx * dx + dy * dy + dz * dz)
+    return (la * ax + lb * bx + t * dx, la * ay + lb * by + t * dy,
+            la * az + lb * bz + t * dz)
+
+
+@jit
+def _on3(ax, ay, az, ba, bx, by, bz, bb, ex, ey, ez, be, det3):
+    """The point ``a.y = ba, b.y = bb, e.y = be`` from the right-hand sides
+    alone (Cramer's rule, ``det3 = det N != 0``): independent of where the
+    particle is, so an apex at the origin comes out as exactly 0."""
+    cx, cy, cz = _cross(bx, by, bz, ex, ey, ez)
+    dx, dy, dz = _cross(ex, ey, ez, ax, ay, az)
+    fx, fy, fz = _cross(ax, ay, az, bx, by, bz)
+    return ((ba * cx + bb * dx + be * fx) / det3,
+            (ba * cy + bb * dy + be * fy) / det3,
+            (ba * cz + bb * dz + be * fz) / det3)
+
+
+@jit
 def _proj2(qx, qy, qz, ax, ay, az, ba, bx, by, bz, bb, det):
     """q projected onto the line ``a.y = ba, b.y = bb`` (unit a, b;
     ``det = 1 - (a.b)^2 > 0``)."""
@@ -171,11 +218,15 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
     The projection lies on the intersection of the boundaries of some subset
     of at most 3 constraints with independent normals (the KKT conditions),
     so it is the nearest feasible one of the projections onto every such
-    subset's plane, line or point.  Each projection is taken twice, the
-    second time from the first's result: far from the corner, or in an acute
-    one, the first leaves rounding errors of the size of the distance moved
-    (divided by the conditioning), the second brings them down to a few ulps
-    of the result.  O(P^3) candidates for P planes: bounded work, and only
+    subset's plane, line or point.  Each projection is first built from the
+    subset's right-hand sides and cross products (``_on1``, ``_on2``,
+    ``_on3``), which leaves rounding errors of the size of the result and
+    the plane points, not of q (``q - correction`` leaves eps |q|, which
+    is never within a few ulps of a result near 0, such as an apex or an
+    edge through the origin); then refined once from that result by the
+    ``q - correction`` form (``_proj1``, ``_proj2``, ``_proj3``), which takes
+    the conditioning's share of the error in an acute corner down to a few
+    ulps of the result.  O(P^3) candidates for P planes: bounded work, and only
     for particles in corners.  Arithmetic in the dtype (no float literals).
     Returns ``(found, yx, yy, yz)``; ``found`` is False when no candidate
     is feasible (an empty allowed region)."""
@@ -197,7 +248,7 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
         ay_ = pn[a, 1]
         az_ = pn[a, 2]
         ba = _rhs(a, pp, pn, homog, zero)
-        yx, yy, yz = _proj1(qx, qy, qz, ax_, ay_, az_, ba)
+        yx, yy, yz = _on1(qx, qy, qz, ax_, ay_, az_, ba)
         yx, yy, yz = _proj1(yx, yy, yz, ax_, ay_, az_, ba)
         dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
         if ((not found or dist < best)
@@ -213,7 +264,7 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
             c = ax_ * bx_ + ay_ * by_ + az_ * bz_
             det = one - c * c
             if det > slack:  # else (anti)parallel: no line
-                yx, yy, yz = _proj2(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
+                yx, yy, yz = _on2(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
                 yx, yy, yz = _proj2(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb, det)
                 dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
                 if ((not found or dist < best)
@@ -231,8 +282,8 @@ def _nearest(qx, qy, qz, pp, pn, homog, ax, ay, az, tol_a, slack):
                         + az_ * (bx_ * ey_ - by_ * ex_))
                 if abs(det3) <= slack:
                     continue
-                yx, yy, yz = _proj3(qx, qy, qz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
-                                    ex_, ey_, ez_, be, det3)
+                yx, yy, yz = _on3(ax_, ay_, az_, ba, bx_, by_, bz_, bb,
+                                  ex_, ey_, ez_, be, det3)
                 yx, yy, yz = _proj3(yx, yy, yz, ax_, ay_, az_, ba, bx_, by_, bz_, bb,
                                     ex_, ey_, ez_, be, det3)
                 dist = (yx - qx) * (yx - qx) + (yy - qy) * (yy - qy) + (yz - qz) * (yz - qz)
