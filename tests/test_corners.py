@@ -84,7 +84,7 @@ def worst(s, planes):
     for p, nrm in planes:
         d = (x - p) @ unit(nrm)
         tol = 32 * eps * (np.abs(x).sum(axis=1) + np.abs(p).sum())
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             w.append(np.where(d >= 0, 0.0, d / tol).min())
     return float(np.min(w))
 
