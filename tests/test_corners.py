@@ -323,3 +323,37 @@ def test_rk45_acute_wedge_under_gravity_gains_no_energy():
         s.step(1e-2, n=1, method="rk45")
         assert np.all(energy() <= e0 + 1e-9 * (1 + np.abs(e0)))
         assert worst(s, planes) >= -1.0
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_corner_kernel_lands_in_any_nonempty_region(dtype):
+    """``collisions.corner`` on random sets of 2 to 6 planes whose allowed
+    region is not empty (each plane put at or below a chosen point z0;
+    half the sets have every plane through z0 = 0, a cone with its apex at
+    the origin; a third are narrow funnels), from random points at distances
+    of 1e-8 to 10 times the scale, scales 1e-4 to 1e3 m: the new position is
+    on the allowed side of every plane within a few ulps of its own
+    magnitudes, and the speed never grows."""
+    rng = np.random.default_rng(41)
+    eps = np.finfo(dtype).eps
+    for t in range(1500):
+        n = int(rng.integers(2, 7))
+        nrm = rng.normal(size=(n, 3))
+        if t % 3 == 0:
+            nrm[:, 2] = np.abs(nrm[:, 2]) * rng.uniform(2, 200)
+        nrm = (nrm / np.linalg.norm(nrm, axis=1)[:, None]).astype(dtype)
+        scale = 10.0 ** int(rng.integers(-4, 4))
+        z0 = rng.normal(size=3) * scale * (t % 2)
+        depth = rng.random((n, 1)) * scale * (rng.random((n, 1)) < 0.5)
+        pp = (z0 - nrm * depth).astype(dtype)
+        q = z0 + rng.normal(size=3) * scale * 10.0 ** rng.uniform(-8 if dtype == np.float64 else -4, 1)
+        xs = q.astype(dtype).reshape(3, 1).copy()
+        vs = rng.normal(size=(3, 1)).astype(dtype)
+        v0 = vs.astype(np.float64)[:, 0].copy()
+        collisions.corner(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], 0, pp, nrm)
+        x = xs.astype(np.float64)[:, 0]
+        d = np.einsum("ij,ij->i", nrm.astype(np.float64), x - pp)
+        tol = 32 * eps * (np.abs(x).sum() + np.abs(pp.astype(np.float64)).sum(axis=1))
+        assert np.all(d >= -tol), (t, (d / np.maximum(tol, 1e-300)).min())
+        speed = np.linalg.norm(vs.astype(np.float64)[:, 0])
+        assert speed <= np.linalg.norm(v0) * (1 + 8 * eps), t
