@@ -103,6 +103,13 @@ def _corner_planes(kind):
         nrm = np.array([[np.cos(h), 0.0, np.sin(h)], [-np.cos(h), 0.0, np.sin(h)]])
     elif kind == "tilted":  # normals (+-1, 0, 0.1): an 11.4 degree wedge
         nrm = np.array([[1.0, 0.0, 0.1], [-1.0, 0.0, 0.1]])
+    elif kind == "vee0":  # a 19.6 degree V whose edge is the y axis
+        nrm = np.array([[np.sin(1.4), 0.0, np.cos(1.4)], [-np.sin(1.4), 0.0, np.cos(1.4)]])
+        return np.zeros((2, 3)), nrm
+    elif kind == "funnel0":  # 3 planes meeting at the origin: a cone, apex 0
+        a = np.array([0.0, 2.1, 4.2])
+        nrm = np.column_stack([0.9 * np.cos(a), 0.9 * np.sin(a), np.full(3, 0.44)])
+        return np.zeros((3, 3)), nrm / np.linalg.norm(nrm, axis=1)[:, None]
     else:  # a skewed box: 3 pairs of faces, non-orthogonal, 0.5 m apart
         e = np.array([[1.0, 0.0, 0.0], [0.4, 1.0, 0.0], [0.3, -0.5, 1.0]])
         e /= np.linalg.norm(e, axis=1)[:, None]
@@ -119,6 +126,9 @@ def _corners(kind, n, steps, method, speed):
     if kind == "box":
         x = 0.25 + 0.25 * (nrm[:3].sum(axis=0) / 3) + 0.05 * rng.normal(size=(n, 3))
         v = speed * rng.normal(size=(n, 3))
+    elif kind == "funnel0":
+        x = np.column_stack([0.01 * rng.normal(size=(n, 2)), 0.05 + rng.random(n)])
+        v = speed * np.column_stack([0.2 * rng.normal(size=(n, 2)), -1.0 - rng.random(n)])
     else:
         x = pts[0] + np.column_stack([0.01 * rng.normal(size=n), rng.random(n),
                                       0.05 + rng.random(n)])
@@ -133,20 +143,23 @@ def _corners(kind, n, steps, method, speed):
     for _ in range(steps):
         s.step(1e-3, n=1, method=method, rtol=1e-3, atol=1e-6)
         d = np.einsum("ipk,pk->ip", s.x[:, None, :] - pts[None], nrm)
-        tol = 1e-13 * max(1.0, np.abs(s.x).max())
-        assert d.min() >= -tol, (method, kind, d.min())
+        # A few ulps of each particle's own magnitudes: near an apex or an
+        # edge through the origin that is far below 1e-13 m.
+        eps = np.finfo(s.x.dtype).eps
+        tol = 32 * eps * (np.abs(s.x).sum(axis=1)[:, None] + np.abs(pts).sum(axis=1)[None])
+        assert (d + tol).min() >= 0, (method, kind, d.min())
     assert np.all(np.isfinite(s.v))
 
 
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("kind", ["wedge60", "tilted", "box"])
+@pytest.mark.parametrize("kind", ["wedge60", "tilted", "box", "vee0", "funnel0"])
 def test_corners_quick(method, kind):
     _corners(kind, 2000, 20, method, speed=5.0)
 
 
 @STRESS
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("kind", ["wedge60", "tilted", "box"])
+@pytest.mark.parametrize("kind", ["wedge60", "tilted", "box", "vee0", "funnel0"])
 @pytest.mark.parametrize("speed", [1.0, 1e2, 1e4])
 def test_corners_full(method, kind, speed):
     _corners(kind, 20000, 300, method, speed=speed)
