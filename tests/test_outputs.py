@@ -633,7 +633,7 @@ def test_a_full_disk_when_the_lock_is_taken_is_refused_and_leaves_no_lock(tmp_pa
                                                                           monkeypatch):
     def full(fd, data):
         raise OSError(28, "No space left on device")
-    monkeypatch.setattr(outputs.os, "write", full)
+    monkeypatch.setattr(os, "write", full)
     with pytest.raises(outputs.OutputRefused, match="No space left on device"):
         write("npz", tmp_path / "a.npz")
     monkeypatch.undo()
