@@ -80,13 +80,7 @@ class Scene(Stepping):
         x = _checks.points(x, "x", dt)
         k = x.shape[0]
         v = np.zeros_like(x) if v is None else _checks.points(v, "v", dt, n=k)
-        m = _checks.per_item(mass, "mass", k, dt, low=0.0, low_open=True)
-        with np.errstate(over="ignore", divide="ignore"):
-            inv = (np.float64(1.0) / m).astype(dt)
-        if not np.all(np.isfinite(inv)):
-            i = int(np.argmax(~np.isfinite(inv)))
-            raise ValueError(f"mass: 1/mass must be finite in {dt.name}; item {i} is "
-                             f"{m[i]!r}, too small; use a larger mass or float64")
+        m, inv = _checks.masses(mass, "mass", k, dt)
         model, n0 = self._model, self._model.n
         self._state.grow(x, v)
         model.mass = np.concatenate([model.mass, m])
