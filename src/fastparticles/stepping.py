@@ -86,7 +86,7 @@ class Stepping:
             warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({integ.name!r}) = "
                           f"{limit:.4g} s, the run is likely to blow up. "
                           + stability.explain(self.plan(), integ, dt),
-                          StabilityWarning, stacklevel=3)
+                          StabilityWarning, stacklevel=4)  # via exclusive
 
     @staticmethod
     def _check_every(value):
