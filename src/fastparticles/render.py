@@ -91,6 +91,41 @@ def _progress(total, show):
                      dynamic_ncols=True)
 
 
+def _figure(xs, keep, springs, frame, limits, size, elev, azim):
+    """The 3D figure of frame ``frame`` of ``xs`` (K, N, 3): particles ``keep``
+    coloured by height, springs as lines; returns (fig, ax, points, lines or
+    None, the label text), which ``render`` updates per frame."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    fig = plt.figure(figsize=(size, size), dpi=100)
+    ax = fig.add_subplot(projection="3d")
+    ax.view_init(elev=elev, azim=azim)
+    ax.set(xlim=limits[0], ylim=limits[1], zlim=limits[2], xlabel="x [m]", ylabel="y [m]",
+           zlabel="z [m]")
+    # At most 4-5 ticks per axis: matplotlib's default puts 7-9 on a 5-inch 3D
+    # plot, and the x and y labels run into each other.
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(nbins=4))
+    ax.tick_params(labelsize=8)
+    ax.set_box_aspect((1, 1, 1))
+    dot = max(0.5, min(12.0, 3000.0 / max(len(keep), 1)))
+    x0 = xs[frame][keep]
+    pts = ax.scatter(x0[:, 0], x0[:, 1], x0[:, 2], s=dot, c=x0[:, 2], cmap="viridis",
+                     vmin=limits[2][0], vmax=limits[2][1], depthshade=True, linewidths=0)
+    lines = None
+    if len(springs):
+        x0 = xs[frame]
+        lines = Line3DCollection(np.stack([x0[springs[:, 0]], x0[springs[:, 1]]], axis=1),
+                                 colors="0.35", linewidths=0.4, alpha=0.6)
+        ax.add_collection3d(lines, autolim=False)
+    # A figure text, not the axes' title: its place is fixed, so the blitted
+    # GIF frames and a PNG put it at the same pixels.
+    label = fig.text(0.5, 0.9, "", ha="center", va="center", fontsize=12)
+    return fig, ax, pts, lines, label
+
+
 def render(result, out, frame=None, max_points=20_000, max_frames=120, fps=20, size=5.0,
            elev=20.0, azim=-60.0, progress=False):
     """Draw the output file ``result`` into ``out`` (``.png`` or ``.gif``).
@@ -130,8 +165,6 @@ def render(result, out, frame=None, max_points=20_000, max_frames=120, fps=20, s
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     res = load(result)
     k, n = res.x.shape[0], res.x.shape[1]
@@ -146,30 +179,7 @@ def render(result, out, frame=None, max_points=20_000, max_frames=120, fps=20, s
     limits = _axes_limits(res.x[:, keep]) if n else [(-1, 1)] * 3
     title = os.path.basename(str(res.meta.get("scene", result)))
 
-    fig = plt.figure(figsize=(size, size), dpi=100)
-    ax = fig.add_subplot(projection="3d")
-    ax.view_init(elev=elev, azim=azim)
-    ax.set(xlim=limits[0], ylim=limits[1], zlim=limits[2], xlabel="x [m]", ylabel="y [m]",
-           zlabel="z [m]")
-    # At most 4-5 ticks per axis: matplotlib's default puts 7-9 on a 5-inch 3D
-    # plot, and the x and y labels run into each other.
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(nbins=4))
-    ax.tick_params(labelsize=8)
-    ax.set_box_aspect((1, 1, 1))
-    dot = max(0.5, min(12.0, 3000.0 / max(len(keep), 1)))
-    x0 = res.x[frame][keep]
-    pts = ax.scatter(x0[:, 0], x0[:, 1], x0[:, 2], s=dot, c=x0[:, 2], cmap="viridis",
-                     vmin=limits[2][0], vmax=limits[2][1], depthshade=True, linewidths=0)
-    lines = None
-    if len(springs):
-        x0 = res.x[frame]
-        lines = Line3DCollection(np.stack([x0[springs[:, 0]], x0[springs[:, 1]]], axis=1),
-                                 colors="0.35", linewidths=0.4, alpha=0.6)
-        ax.add_collection3d(lines, autolim=False)
-    # A figure text, not the axes' title: its place is fixed, so the blitted
-    # GIF frames and a PNG put it at the same pixels.
-    label = fig.text(0.5, 0.9, "", ha="center", va="center", fontsize=12)
+    fig, ax, pts, lines, label = _figure(res.x, keep, springs, frame, limits, size, elev, azim)
     moving = [a for a in (lines, pts) if a is not None]
 
     def update(j):

@@ -254,11 +254,9 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
             tol, d0, vn0, d1, vn1, v_rest, resting = _contact_scales(
                 a, b, nx, ny, nz, px, py, pz, h, rtol, atol)
             if resting or not d1 <= 0 or hit:
-                # After an impact at another plane within this step the
-                # step's end state is no longer the ODE's, so neither its
-                # interpolant nor its mean acceleration may be used (that
-                # gained energy in wedges): a plain collision, which never
-                # adds speed.
+                # After an impact at another plane in this step the end state
+                # is no longer the ODE's (its interpolant gained energy in
+                # wedges): a plain collision, which never adds speed.
                 buf[0] = np.inf if resting else v_rest
                 buf[1] = 0.5 * h if resting else 0.0
                 x, y, z, vx, vy, vz = collide_one(
