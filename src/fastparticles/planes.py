@@ -5,7 +5,10 @@ A plane is immutable once made, like the force objects (see
 and ``scene.add(old.replace(...))``.
 """
 
+from __future__ import annotations
+
 import numpy as np
+import numpy.typing as npt
 
 from . import _checks
 from .forces.base import Record, frozen
@@ -38,12 +41,17 @@ class Plane(Record):
     """
 
     __slots__ = ("point", "normal", "restitution", "friction", "_normal_arg")
+    point: npt.NDArray[np.float64]
+    normal: npt.NDArray[np.float64]
+    restitution: float
+    friction: float
     _FIELDS = ("point", "normal", "restitution", "friction")
     KIND = "planes"
     FITS = ("point", "restitution", "friction")
 
-    def __init__(self, point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0),
-                 restitution=0.5, friction=0.0):
+    def __init__(self, point: npt.ArrayLike = (0.0, 0.0, 0.0),
+                 normal: npt.ArrayLike = (0.0, 0.0, 1.0),
+                 restitution: float = 0.5, friction: float = 0.0) -> None:
         p = _checks.vec3(point, "Plane.point")
         n = _checks.direction(normal, "Plane.normal")
         scale = float(np.max(np.abs(n)))
@@ -59,7 +67,7 @@ class Plane(Record):
     def _args(self):
         return {**super()._args(), "normal": self._normal_arg}
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (f"Plane(point={tuple(float(c) for c in self.point)}, "
                 f"normal={tuple(round(float(c), 6) for c in self.normal)}, "
                 f"restitution={self.restitution}, friction={self.friction})")

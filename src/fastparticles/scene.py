@@ -7,7 +7,13 @@ Every public method checks all of its input before changing anything, so an
 error leaves the scene as it was.
 """
 
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING, Any, Self, TypeVar
+
 import numpy as np
+import numpy.typing as npt
 
 from . import _checks, methods
 from .forces import RECORDS
@@ -19,6 +25,12 @@ from .planes import Plane
 from .state import State
 from .stepping import Stepping, exclusive
 from .trajectory import Energy
+
+if TYPE_CHECKING:
+    from .forces import Drag, ForceField, Gravity, Springs
+
+    #: A force or plane record, as ``add`` and ``remove`` take and return it.
+    Item = TypeVar("Item", Gravity, Drag, Springs, ForceField, Plane)
 
 __all__ = ["Scene"]
 
@@ -54,17 +66,18 @@ class Scene(Stepping):
     it.
     """
 
-    def __init__(self, dtype=np.float64):
+    def __init__(self, dtype: npt.DTypeLike = np.float64) -> None:
         self._dtype = _checks.dtype_choice(dtype)
         self._model = Model(self._dtype)
         self._state = State(self._dtype)
-        self._plan = None
-        self._stable = {}
+        self._plan: Plan | None = None
+        self._stable: dict[str, float] = {}
         self._init_busy()
 
     # -- building ------------------------------------------------------------
     @exclusive
-    def add_particles(self, x, v=None, mass=1.0):
+    def add_particles(self, x: npt.ArrayLike, v: npt.ArrayLike | None = None,
+                      mass: npt.ArrayLike = 1.0) -> npt.NDArray[np.int64]:
         """Add particles; returns their indices (int64 array).
 
         Parameters
@@ -77,12 +90,12 @@ class Scene(Stepping):
             Masses [kg], finite and > 0 with ``1/mass`` finite in the dtype.
         """
         dt = self._dtype
-        x = _checks.points(x, "x", dt)
-        k = x.shape[0]
-        v = np.zeros_like(x) if v is None else _checks.points(v, "v", dt, n=k)
+        pos = _checks.points(x, "x", dt)
+        k = pos.shape[0]
+        vel = np.zeros_like(pos) if v is None else _checks.points(v, "v", dt, n=k)
         m, inv = _checks.masses(mass, "mass", k, dt)
         model, n0 = self._model, self._model.n
-        self._state.grow(x, v)
+        self._state.grow(pos, vel)
         model.mass = np.concatenate([model.mass, m])
         model.inv_mass = np.concatenate([model.inv_mass, inv])
         model.pinned = np.concatenate([model.pinned, np.zeros(k, bool)])
@@ -90,7 +103,7 @@ class Scene(Stepping):
         return np.arange(n0, n0 + k, dtype=np.int64)
 
     @exclusive
-    def add(self, item):
+    def add(self, item: Item) -> Item:
         """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it.
 
         Force and plane objects are immutable, so one object may be added to
@@ -114,7 +127,7 @@ class Scene(Stepping):
         return item
 
     @exclusive
-    def remove(self, item):
+    def remove(self, item: Item) -> Item:
         """Remove a force or plane added earlier; returns it.
 
         Parameters
@@ -158,14 +171,14 @@ class Scene(Stepping):
         return item
 
     @property
-    def forces(self):
+    def forces(self) -> tuple[Gravity | Drag | Springs | ForceField, ...]:
         """The force objects in the scene (Gravity, Drag, Springs,
         ForceField), in the order added; a tuple (change it with
         :meth:`add` and :meth:`remove`)."""
         return tuple(it for it in self._model.items if not isinstance(it, Plane))
 
     @property
-    def planes(self):
+    def planes(self) -> tuple[Plane, ...]:
         """The Plane objects in the scene, in the order added; a tuple."""
         return tuple(it for it in self._model.items if isinstance(it, Plane))
 
@@ -183,7 +196,7 @@ class Scene(Stepping):
                                  "use smaller values or a float64 scene")
 
     @exclusive
-    def pin(self, indices):
+    def pin(self, indices: npt.ArrayLike) -> npt.NDArray[np.int64]:
         """Pin particles: they keep their position whatever the forces."""
         idx = _checks.indices(indices, "pin indices", self._model.n)
         self._model.pinned[idx] = True
@@ -198,41 +211,41 @@ class Scene(Stepping):
 
     # -- state ---------------------------------------------------------------
     @property
-    def dtype(self):
+    def dtype(self) -> np.dtype[np.floating[Any]]:
         """Floating type of the scene's arrays."""
         return self._dtype
 
     @property
-    def n(self):
+    def n(self) -> int:
         """Number of particles."""
         return self._model.n
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self._model.n
 
     @property
-    def x(self):
+    def x(self) -> npt.NDArray[np.floating[Any]]:
         """Positions [m], (N, 3) live view."""
         return self._state.xs.T
 
     @x.setter
-    def x(self, value):
+    def x(self, value: npt.ArrayLike) -> None:
         self._state.xs[...] = _checks.points(value, "x", self._dtype, n=self.n).T
         self._state.scan_max = None
 
     @property
-    def v(self):
+    def v(self) -> npt.NDArray[np.floating[Any]]:
         """Velocities [m/s], (N, 3) live view."""
         return self._state.vs.T
 
     @v.setter
-    def v(self, value):
+    def v(self, value: npt.ArrayLike) -> None:
         v = _checks.points(value, "v", self._dtype, n=self.n)
         self._state.vs[...] = v.T
         self._state.scan_max = None
 
     @property
-    def f(self):
+    def f(self) -> npt.NDArray[np.floating[Any]]:
         """Forces [N] at the current state, (N, 3): evaluated on access."""
         st = self._state
         plan = self.plan()
@@ -240,31 +253,31 @@ class Scene(Stepping):
         return st.f.T
 
     @property
-    def mass(self):
+    def mass(self) -> npt.NDArray[np.floating[Any]]:
         """Masses [kg], (N,) read-only view (pinning changes inv_mass only)."""
         return _read_only(self._model.mass)
 
     @property
-    def inv_mass(self):
+    def inv_mass(self) -> npt.NDArray[np.floating[Any]]:
         """``1/mass`` [1/kg], 0 for pinned particles; (N,) read-only view."""
         return _read_only(self._model.inv_mass)
 
     @property
-    def pinned(self):
+    def pinned(self) -> npt.NDArray[np.intp]:
         """Indices of pinned particles."""
         return np.flatnonzero(self._model.pinned)
 
     @property
-    def t(self):
+    def t(self) -> float:
         """Simulated time [s]."""
         return self._state.t
 
     @t.setter
-    def t(self, value):
+    def t(self, value: float) -> None:
         self._state.t = _checks.scalar(value, "t")
 
     # -- stepping ------------------------------------------------------------
-    def plan(self, method=None):
+    def plan(self, method: str | None = None) -> Plan:
         """The stages this scene runs each step (for ``method``, if given).
 
         One :class:`~fastparticles.plan.Plan` per scene contents: with a
@@ -280,7 +293,7 @@ class Scene(Stepping):
         """The plan as the methods step it."""
         return ParticleSystem(self.plan(), self._state.f)
 
-    def energy(self):
+    def energy(self) -> Energy:
         """Kinetic, potential (gravity + springs) and total energy [J]."""
         st = self._state
         kin = ke.kinetic(st.vs, self._model.mass)
@@ -288,7 +301,7 @@ class Scene(Stepping):
         return Energy(kin, pot, kin + pot)
 
     # -- checkpoints -----------------------------------------------------------
-    def save(self, path):
+    def save(self, path: str | os.PathLike[str]) -> str:
         """Write an exact checkpoint (one ``.npz`` file), atomically.
 
         Parameters
@@ -317,7 +330,7 @@ class Scene(Stepping):
         return checkpoint.save(self, path)
 
     @classmethod
-    def load(cls, path, fields=None):
+    def load(cls, path: str | os.PathLike[str], fields: Any = None) -> Self:
         """A scene from a checkpoint; resuming it gives the same bits as the
         uninterrupted run.
 
@@ -353,7 +366,7 @@ class Scene(Stepping):
 
         return checkpoint.load(cls, path, fields=fields)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         m = self._model
         return (f"Scene({self.n} particles, {self._dtype.name}, t={self.t:g}, "
                 f"{len(self.forces)} forces, {len(self.planes)} planes, "

@@ -7,9 +7,13 @@ state to the method's driver.  A base class of Scene, kept in its own module
 for size; it holds no physics.
 """
 
+from __future__ import annotations
+
 import functools
 import threading
 import warnings
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, Self, TypeVar
 
 import numpy as np
 
@@ -19,7 +23,15 @@ from .guard import CHECK_EVERY, Guard
 from .methods import MAX_STEPS
 from .trajectory import Trajectory
 
+if TYPE_CHECKING:
+    from .plan import Plan
+    from .state import State
+
 __all__ = ["Stepping"]
+
+_S = TypeVar("_S", bound="Stepping")
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
 
 
 def _tolerances(rtol, atol):
@@ -28,12 +40,12 @@ def _tolerances(rtol, atol):
     return rtol, atol
 
 
-def exclusive(fn):
+def exclusive(fn: Callable[Concatenate[_S, _P], _R]) -> Callable[Concatenate[_S, _P], _R]:
     """One call at a time per scene: a scene stepped or changed from two
     Python threads at once would lose steps silently (the kernels release
     the GIL), so a second concurrent call is a ``RuntimeError`` instead."""
     @functools.wraps(fn)
-    def call(self, *args, **kwargs):
+    def call(self: _S, *args: _P.args, **kwargs: _P.kwargs) -> _R:
         busy = self._busy
         if not busy.acquire(blocking=False):
             raise RuntimeError(
@@ -51,10 +63,24 @@ def exclusive(fn):
 class Stepping:
     """Scene's stepping methods (see :class:`~fastparticles.scene.Scene`)."""
 
-    def _init_busy(self):
+    if TYPE_CHECKING:
+        # What Scene provides, for the type checker.
+        _busy: threading.Lock
+        _state: State
+        _stable: dict[str, float]
+        _dtype: np.dtype[Any]
+
+        @property
+        def n(self) -> int: ...
+
+        def plan(self, method: str | None = None) -> Plan: ...
+
+        def _system(self) -> methods.ParticleSystem: ...
+
+    def _init_busy(self) -> None:
         self._busy = threading.Lock()
 
-    def stable_dt(self, method):
+    def stable_dt(self, method: str) -> float:
         """The largest stable fixed step [s] of ``method`` for this scene (an
         estimate; ``inf`` where there is no limit).
 
@@ -93,8 +119,9 @@ class Stepping:
         return _checks.count(value, "check_every", low=0)
 
     @exclusive
-    def step(self, dt, n=1, method="euler", rtol=1e-6, atol=1e-9,
-             check_every=CHECK_EVERY, max_steps=MAX_STEPS):
+    def step(self, dt: float, n: int = 1, method: str = "euler", rtol: float = 1e-6,
+             atol: float = 1e-9, check_every: int = CHECK_EVERY,
+             max_steps: int = MAX_STEPS) -> Self:
         """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
 
         An adaptive method (``rk45``) instead steps from ``t`` to exactly
@@ -140,8 +167,10 @@ class Stepping:
         return self
 
     @exclusive
-    def run(self, t_end, dt=1e-3, method="euler", record_every=None, record_v=False,
-            rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY, max_steps=MAX_STEPS):
+    def run(self, t_end: float, dt: float = 1e-3, method: str = "euler",
+            record_every: int | None = None, record_v: bool = False, rtol: float = 1e-6,
+            atol: float = 1e-9, check_every: int = CHECK_EVERY,
+            max_steps: int = MAX_STEPS) -> Trajectory:
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
 
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the

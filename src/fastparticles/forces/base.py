@@ -39,7 +39,10 @@ The stage protocol (:class:`Stage`):
 See docs/design.md, "Adding a force kind".
 """
 
+from __future__ import annotations
+
 from collections import namedtuple
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
@@ -70,7 +73,7 @@ class Record:
     """
 
     __slots__ = ()
-    _FIELDS = ()
+    _FIELDS: ClassVar[tuple[str, ...]] = ()
 
     def _set(self, **fields):
         # The only way attributes are written: from __init__.
@@ -87,16 +90,16 @@ class Record:
             f"scene.remove(old) and scene.add(old.replace({field}=...)) "
             f"(or a new fp.{cls}(...))")
 
-    def __setattr__(self, name, value):
+    def __setattr__(self, name: str, value: object) -> None:
         self._refuse(name)
 
-    def __delattr__(self, name):
+    def __delattr__(self, name: str) -> None:
         self._refuse(name)
 
     def _args(self):
         return {name: getattr(self, name) for name in self._FIELDS}
 
-    def replace(self, **changes):
+    def replace(self, **changes: Any) -> Self:
         """A new object with the given parameters changed, checked like the
         constructor's (the object itself is not changed).
 
@@ -124,9 +127,9 @@ class Record:
         return (type(self), tuple(self._args().values()))
 
     #: The model's list this kind's entries go to (``Model``), set by each kind.
-    KIND = None
+    KIND: ClassVar[str | None] = None
     #: Parameters that must stay finite in the scene's dtype (``Scene.add``).
-    FITS = ()
+    FITS: ClassVar[tuple[str, ...]] = ()
 
     def entry(self, n, xs):
         """What the model stores for this record in a scene of ``n``
@@ -140,7 +143,7 @@ class Stage:
     """Base of the stages: the defaults of the protocol (see the module)."""
 
     name = ""
-    lane = None
+    lane: str | None = None
     couples = False
     time_dependent = False
     velocity_dependent = False

@@ -1,5 +1,7 @@
 """Viscous drag: the record and its stage."""
 
+from __future__ import annotations
+
 from .. import _checks
 from ..kernels import forces as kf
 from .base import Record, Stage, Stiffness
@@ -19,14 +21,15 @@ class Drag(Record):
     """
 
     __slots__ = ("k",)
+    k: float
     _FIELDS = ("k",)
     KIND = "drag"
     FITS = ("k",)
 
-    def __init__(self, k=0.1):
+    def __init__(self, k: float = 0.1) -> None:
         self._set(k=_checks.scalar(k, "Drag.k", low=0.0))
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Drag(k={self.k})"
 
 

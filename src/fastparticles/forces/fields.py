@@ -1,5 +1,7 @@
 """User force fields: the record and its stage."""
 
+from __future__ import annotations
+
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
@@ -25,10 +27,11 @@ class ForceField(Record):
     """
 
     __slots__ = ("fn",)
+    fn: CPUDispatcher
     _FIELDS = ("fn",)
     KIND = "fields"
 
-    def __init__(self, fn):
+    def __init__(self, fn: CPUDispatcher) -> None:
         if not isinstance(fn, CPUDispatcher):
             raise TypeError("ForceField.fn: must be a function decorated with @numba.njit "
                             f"(got {type(fn).__name__}); decorate it and pass it again")
@@ -48,7 +51,7 @@ class ForceField(Record):
                             f"return a 3-tuple of numbers; calling it failed: {msg}") from None
         return self
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"ForceField({getattr(self.fn, '__name__', 'fn')})"
 
 

@@ -1,8 +1,11 @@
 """Uniform gravity: the record and its stage."""
 
+from __future__ import annotations
+
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from .. import _checks
 from ..kernels import energy as ke
@@ -24,14 +27,15 @@ class Gravity(Record):
     """
 
     __slots__ = ("g",)
+    g: npt.NDArray[np.float64]
     _FIELDS = ("g",)
     KIND = "gravity"
     FITS = ("g",)
 
-    def __init__(self, g=(0.0, 0.0, -9.81)):
+    def __init__(self, g: npt.ArrayLike = (0.0, 0.0, -9.81)) -> None:
         self._set(g=frozen(_checks.vec3(g, "Gravity.g")))
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Gravity(g={tuple(float(c) for c in self.g)})"
 
 

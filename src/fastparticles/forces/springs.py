@@ -1,9 +1,12 @@
 """Damped springs: the record, the CSR structure of a scene's springs and
 their stage."""
 
+from __future__ import annotations
+
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from .. import _checks
 from ..kernels import energy as ke
@@ -41,11 +44,16 @@ class Springs(Record):
     """
 
     __slots__ = ("pairs", "ks", "kd", "rest")
+    pairs: npt.NDArray[np.int64]
+    ks: npt.NDArray[np.float64]
+    kd: npt.NDArray[np.float64]
+    rest: npt.NDArray[np.float64] | None
     _FIELDS = ("pairs", "ks", "kd", "rest")
     KIND = "springs"
     FITS = ("ks", "kd", "rest")
 
-    def __init__(self, pairs, ks=500.0, kd=0.5, rest=None):
+    def __init__(self, pairs: npt.ArrayLike, ks: npt.ArrayLike = 500.0, kd: npt.ArrayLike = 0.5,
+                 rest: npt.ArrayLike | None = None) -> None:
         p = _checks.indices(pairs, "Springs.pairs", n=np.iinfo(np.int64).max,
                             shape_desc="(n_springs, 2)", ndim=2, last=2)
         if p.size and np.any(p[:, 0] == p[:, 1]):
@@ -78,10 +86,10 @@ class Springs(Record):
             rest = self.rest
         return (pairs, self.ks, self.kd, rest)
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.pairs.shape[0]
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Springs({len(self)} springs)"
 
 
