@@ -1,13 +1,17 @@
 """Ready-made particle layouts: boxes of random particles, lattices, cloth grids."""
 
+from __future__ import annotations
+
 import numpy as np
+import numpy.typing as npt
 
 from . import _checks
 
 __all__ = ["box", "grid", "cloth"]
 
 
-def box(count, low, high, seed=0):
+def box(count: int, low: npt.ArrayLike, high: npt.ArrayLike,
+        seed: int = 0) -> npt.NDArray[np.float64]:
     """``count`` positions drawn uniformly in the box [low, high] [m].
 
     Returns an array of shape (count, 3).
@@ -18,7 +22,8 @@ def box(count, low, high, seed=0):
     return lo + (hi - lo) * rng.random((count, 3))
 
 
-def grid(shape, spacing, origin=(0.0, 0.0, 0.0)):
+def grid(shape: tuple[int, int, int], spacing: float,
+         origin: npt.ArrayLike = (0.0, 0.0, 0.0)) -> npt.NDArray[np.float64]:
     """A regular lattice of ``nx * ny * nz`` positions [m], no springs.
 
     Parameters
@@ -54,7 +59,10 @@ def _fits(origin, spacing, shape):
                          "use a smaller spacing or origin")
 
 
-def cloth(shape, spacing, origin=(0.0, 0.0, 0.0)):
+def cloth(shape: tuple[int, int], spacing: float,
+          origin: npt.ArrayLike = (0.0, 0.0, 0.0)
+          ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64],
+                     npt.NDArray[np.int64]]:
     """A flat rectangular grid in the x-y plane, with its springs.
 
     Parameters

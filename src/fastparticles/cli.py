@@ -16,7 +16,7 @@ import warnings
 __all__ = ["main"]
 
 #: name -> (help, arguments(parser), handler(args)), in the order shown by --help.
-COMMANDS = {}
+COMMANDS: dict[str, tuple] = {}
 
 
 def subcommand(name, help, arguments):

@@ -24,8 +24,9 @@ class InstabilityError(RuntimeError):
         The method's stable-step estimate [s] for the scene, where known.
     """
 
-    def __init__(self, message, step=None, good_step=None, t=None, particle=None,
-                 stable_dt=None):
+    def __init__(self, message: str, step: int | None = None, good_step: int | None = None,
+                 t: float | None = None, particle: int | None = None,
+                 stable_dt: float | None = None) -> None:
         super().__init__(message)
         self.step = step
         self.good_step = good_step

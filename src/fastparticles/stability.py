@@ -40,7 +40,7 @@ import numpy as np
 
 __all__ = ["limits", "analysis", "stable_dt", "explain"]
 
-_LIMITS = {}
+_LIMITS: dict = {}
 
 
 def _R(A, b):

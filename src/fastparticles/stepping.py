@@ -13,7 +13,7 @@ import functools
 import threading
 import warnings
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, Self, TypeVar
+from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, Self, TypeVar, cast
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from .methods import MAX_STEPS
 from .trajectory import Trajectory
 
 if TYPE_CHECKING:
+    from .methods import DormandPrince
     from .plan import Plan
     from .state import State
 
@@ -159,9 +160,10 @@ class Stepping:
                              "or take fewer, larger steps")
         if n:
             self._warn_dt(integ, dt)
-        if integ.adaptive:
-            integ.advance(self._system(), self._state, dt, n, rtol=rtol, atol=atol,
-                          check_every=check_every, max_steps=max_steps)
+        if integ.adaptive:  # the adaptive methods' driver takes the tolerances
+            cast("DormandPrince", integ).advance(
+                self._system(), self._state, dt, n, rtol=rtol, atol=atol,
+                check_every=check_every, max_steps=max_steps)
         else:
             integ.advance(self._system(), self._state, dt, n, check_every=check_every)
         return self
@@ -236,8 +238,9 @@ class Stepping:
         if integ.adaptive:  # chunks are the target times; land on each
             n_steps = 0
             for j, target in enumerate(chunks, start=1):
-                n_steps += integ.advance_to(system, st, target, rtol, atol, check_every=0,
-                                            guard=guard, max_steps=max_steps - n_steps)[0]
+                n_steps += cast("DormandPrince", integ).advance_to(
+                    system, st, target, rtol, atol, check_every=0, guard=guard,
+                    max_steps=max_steps - n_steps)[0]
                 record(j)
         else:
             for j, c in enumerate(chunks, start=1):

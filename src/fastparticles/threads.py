@@ -4,8 +4,11 @@ The defaults, and the environment variables that change them, are described
 in ``docs/threads.md``; ``fastparticles info`` prints what is in use.
 """
 
+from __future__ import annotations
+
 import operator
 import os
+from typing import Any
 
 import numba
 
@@ -14,7 +17,7 @@ from . import _jit
 __all__ = ["set_threads", "get_threads", "thread_info", "report_line"]
 
 
-def get_threads():
+def get_threads() -> int:
     """The number of threads a parallel kernel launched from this thread uses.
 
     Returns
@@ -25,7 +28,7 @@ def get_threads():
     return numba.get_num_threads()
 
 
-def set_threads(n):
+def set_threads(n: int) -> int:
     """Set how many threads the parallel kernels use (from this thread on).
 
     Results do not depend on it: every parallel loop writes only its own
@@ -77,7 +80,7 @@ def _layer():
     return numba.threading_layer()
 
 
-def thread_info():
+def thread_info() -> dict[str, Any]:
     """What the parallel kernels run on, and where each setting came from.
 
     Returns
@@ -102,7 +105,7 @@ def thread_info():
                 set_by_fastparticles=dict(_jit.ENV_SET), notes=list(_jit.ENV_NOTES))
 
 
-def report_line():
+def report_line() -> str:
     """One line for a run report: thread count, layer, how to change it."""
     layer = _layer()
     wait = f", OMP_WAIT_POLICY={_jit.WAIT_POLICY}" if layer == "omp" and _jit.WAIT_POLICY else ""

@@ -7,7 +7,12 @@ field.  Tracers are stepped by the scene's methods (``euler``,
 ``ParticleSystem`` is to a scene's plan.
 """
 
+from __future__ import annotations
+
+from typing import Any, Self
+
 import numpy as np
+import numpy.typing as npt
 from numba.core.registry import CPUDispatcher
 
 from . import _checks, methods
@@ -83,7 +88,8 @@ class Tracers:
         Initial time [s].
     """
 
-    def __init__(self, x0, field, dtype=np.float64, t0=0.0):
+    def __init__(self, x0: npt.ArrayLike, field: CPUDispatcher,
+                 dtype: npt.DTypeLike = np.float64, t0: float = 0.0) -> None:
         dt = _checks.dtype_choice(dtype)
         x = _checks.points(x0, "x0", dt)
         if not isinstance(field, CPUDispatcher):
@@ -107,21 +113,21 @@ class Tracers:
                             f"3-tuple of numbers; calling it failed: {msg}") from None
 
     @property
-    def x(self):
+    def x(self) -> npt.NDArray[np.floating[Any]]:
         """Positions [m], (N, 3) live view."""
         return self._state.xs.T
 
     @property
-    def t(self):
+    def t(self) -> float:
         """Time [s]."""
         return self._state.t
 
     @property
-    def n(self):
+    def n(self) -> int:
         """Number of tracers."""
         return self._state.xs.shape[1]
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.n
 
     def _method(self, method):
@@ -129,8 +135,8 @@ class Tracers:
         integ.check_system(self._system)
         return integ
 
-    def step(self, dt, n=1, method="rk4", rtol=1e-6, atol=1e-9,
-             max_steps=methods.MAX_STEPS):
+    def step(self, dt: float, n: int = 1, method: str = "rk4", rtol: float = 1e-6,
+             atol: float = 1e-9, max_steps: int = methods.MAX_STEPS) -> Self:
         """Advance ``n`` steps of ``dt`` [s]; ``rk45`` instead steps adaptively
         to exactly ``t + n dt`` under ``rtol``/``atol``.  ``max_steps`` as in
         ``Scene.step``: ``n`` above it is a ValueError, an adaptive call
@@ -155,8 +161,9 @@ class Tracers:
             integ.advance(self._system, self._state, dt, n)
         return self
 
-    def run(self, t_end, dt=1e-2, method="rk4", record_every=None, rtol=1e-6, atol=1e-9,
-            max_steps=methods.MAX_STEPS):
+    def run(self, t_end: float, dt: float = 1e-2, method: str = "rk4",
+            record_every: int | None = None, rtol: float = 1e-6, atol: float = 1e-9,
+            max_steps: int = methods.MAX_STEPS) -> Trajectory:
         """Run to the absolute time ``t_end`` [s], recording positions at the
         start, every ``record_every`` steps of ``dt`` (for ``rk45``: at those
         times, landed on exactly) and at the end.  Returns a Trajectory.
@@ -191,5 +198,5 @@ class Tracers:
             frames.append(st.xs.T.copy())
         return Trajectory(t=np.array(ts), x=np.array(frames), steps=steps)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Tracers({self.n}, {self._state.xs.dtype.name}, t={self.t:g})"

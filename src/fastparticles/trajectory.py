@@ -1,10 +1,17 @@
 """Recorded runs: :class:`Trajectory`, saved and loaded in every output format."""
 
+from __future__ import annotations
+
 import dataclasses
+import os
 from dataclasses import dataclass
-from typing import NamedTuple, Optional
+from typing import TYPE_CHECKING, Any, NamedTuple, Optional
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from .scene import Scene
 
 __all__ = ["Trajectory", "Energy", "load_trajectory", "trajectory_energies"]
 
@@ -34,18 +41,20 @@ class Trajectory:
     steps: int = 0
     energy: Optional[np.ndarray] = None
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.t.shape[0]
 
-    def with_energies(self, scene):
+    def with_energies(self, scene: Scene) -> Trajectory:
         """This trajectory with :attr:`energy` filled in for ``scene``'s forces.
 
         See :func:`trajectory_energies` (needs recorded velocities).
         """
         return dataclasses.replace(self, energy=trajectory_energies(scene, self))
 
-    def save(self, path, format=None, springs=(), meta=None, force=False, mass=None,
-             radius=None):
+    def save(self, path: str | os.PathLike[str], format: str | None = None,
+             springs: npt.ArrayLike = (), meta: dict[str, Any] | None = None,
+             force: bool = False, mass: npt.ArrayLike | None = None,
+             radius: npt.ArrayLike | None = None) -> str:
         """Write the trajectory as a run output: ``.npz``, ``.h5`` or ``.pvd`` (VTK).
 
         The writers of ``fastparticles run`` are used, with their promises: the
@@ -109,7 +118,7 @@ class Trajectory:
         return str(path)
 
 
-def load_trajectory(path):
+def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
     """Read a :class:`Trajectory` from a run output or :meth:`Trajectory.save`.
 
     Parameters
@@ -133,7 +142,7 @@ def load_trajectory(path):
                       steps=int(r.meta.get("steps", 0)), energy=r.energy)
 
 
-def trajectory_energies(scene, traj):
+def trajectory_energies(scene: Scene, traj: Trajectory) -> npt.NDArray[np.float64]:
     """Kinetic, potential and total energy [J] of each frame of ``traj``.
 
     Computed as :meth:`Scene.energy` does, with ``scene``'s masses and forces

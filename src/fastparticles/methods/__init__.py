@@ -30,7 +30,7 @@ __all__ = ["Method", "ExplicitRK", "DormandPrince", "ImplicitEuler", "ParticleSy
 class _CallableModule(types.ModuleType):
     """This module's type: calling it lists the method names."""
 
-    def __call__(self):
+    def __call__(self) -> list[str]:
         """Registered method names, in registration order."""
         return names()
 

@@ -9,7 +9,7 @@ import stat
 try:
     import fcntl
 except ImportError:  # not on POSIX: no lock, the other promises hold
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]
 
 from .targets import OutputRefused, _vtk_names, _why
 

@@ -43,7 +43,7 @@ class Parts:
     v: np.ndarray
     mass: object
     keys: dict
-    springs: list = ()   # [(pairs, ks, kd, {API field: (key, shown)})]
+    springs: list | tuple = ()   # [(pairs, ks, kd, {API field: (key, shown)})]
     #: particle numbers within the block (None: the block's ``pin`` list).
     pins: object = None
 

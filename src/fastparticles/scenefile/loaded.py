@@ -1,9 +1,18 @@
 """Python access to what ``fastparticles run`` builds: :func:`load_scene`."""
 
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from .build import build
 from .schema import RunSettings
+
+if TYPE_CHECKING:
+    from ..scene import Scene
+    from ..trajectory import Trajectory
 
 
 @dataclass(frozen=True)
@@ -20,13 +29,13 @@ class LoadedScene:
         steps, record_every, record_v, rtol, atol.
     """
 
-    scene: object
+    scene: Scene
     settings: RunSettings
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Scene | RunSettings]:
         return iter((self.scene, self.settings))
 
-    def run(self):
+    def run(self) -> Trajectory:
         """Run the scene as ``fastparticles run`` does; returns a :class:`Trajectory`.
 
         Takes ``settings.n_steps()`` steps of ``settings.dt`` with
@@ -41,7 +50,7 @@ class LoadedScene:
                          record_every=s.every(), record_v=bool(s.record_v), **tol)
 
 
-def load_scene(path, **overrides):
+def load_scene(path: str | os.PathLike[str], **overrides: Any) -> LoadedScene:
     """Read, check and build the scene file ``path`` as ``fastparticles run`` does.
 
     Parameters

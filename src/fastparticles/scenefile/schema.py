@@ -171,12 +171,12 @@ class RunSettings:
 
     method: str = "symplectic_euler"
     dt: float = 1e-3
-    t_end: float = None
-    steps: int = None
-    record_every: int = None
+    t_end: float | None = None
+    steps: int | None = None
+    record_every: int | None = None
     record_v: bool = False
-    rtol: float = None
-    atol: float = None
+    rtol: float | None = None
+    atol: float | None = None
 
     def n_steps(self):
         """Fixed steps of ``dt`` from t = 0: ``steps``, or ``round(t_end / dt)``.
@@ -230,8 +230,8 @@ class SceneSpec:
     path: str
     scene: dict
     run: RunSettings
-    gravity: dict = None
-    drag: dict = None
+    gravity: dict | None = None
+    drag: dict | None = None
     particles: list = field(default_factory=list)
     springs: list = field(default_factory=list)
     planes: list = field(default_factory=list)
