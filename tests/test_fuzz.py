@@ -201,7 +201,8 @@ GUARD = textwrap.dedent("""
     def gather_ok(fs, ptr, spring, sign, f):
         assert ptr.shape[0] == f.shape[1] + 1 and (spring.size == 0 or spring.max() < fs.shape[1])
 
-    def one_pass_ok(xs, vs, mass, inv_mass, gx, gy, gz, k, drag, ptr, other, *rest):
+    def one_pass_ok(xs, vs, mass, inv_mass, grav_drag, springs, *rest):
+        ptr, other = springs[:2]
         n = xs.shape[1]
         assert ptr.shape[0] == n + 1 and ptr[-1] == other.shape[0]
         assert other.size == 0 or (other.min() >= 0 and other.max() < n), \

@@ -154,9 +154,9 @@ def test_explicit_free(rng, dtype, variant, symplectic):
     planes, arrays = plane_set(dtype)
     v_rest = dtype.type(2 * 9.81 * dt)
     xs, vs = soa(x, dtype), soa(v, dtype)
-    getattr(fused.explicit_free, variant)(*xs, *vs, m, inv, *(dtype.type(c) for c in g),
-                                          dtype.type(k), *arrays, v_rest, dtype.type(dt),
-                                          steps, symplectic, True)
+    gd = (*(dtype.type(c) for c in g), dtype.type(k), True)
+    getattr(fused.explicit_free, variant)(*xs, *vs, m, inv, gd, tuple(arrays), v_rest,
+                                          dtype.type(dt), steps, symplectic)
     nplanes = [tuple(np.asarray(c, dtype) for c in p) for p in planes]
     step = naive.symplectic_euler_step if symplectic else naive.euler_step
     # The reference in the kernel's own precision: a float64 reference can

@@ -91,6 +91,10 @@ class Plan:
         self._k = self.drag if self.drag is not None else zero
         p = self.planes if self.planes is not None else _Planes([], dt)
         self._planes4 = (p.pp, p.pn, p.kr, p.mu)
+        # The kernels' parameter records, built once per scene contents (a
+        # tuple built per call costs ~0.7 us a launch; a stored one ~0.1 us).
+        self._planes_rec = self._planes4
+        self._gd_rec = (*self._g3, self._k, self.drag is not None)
 
     # -- what the scene contains ------------------------------------------------
     @property
@@ -188,9 +192,7 @@ class Plan:
         with the same bits as the stages.
         """
         if self.one_pass:
-            gx, gy, gz = self._g3
-            self._one_pass(xs, vs, self.mass, self.inv_mass, gx, gy, gz, self._k,
-                           self.drag is not None, *self._csr, f, a)
+            self._one_pass(xs, vs, self.mass, self.inv_mass, self._gd_rec, self._csr, f, a)
             return
         self.derivative_stages(xs, vs, t, f, a)
 
@@ -201,16 +203,6 @@ class Plan:
         for st in self.forces:
             st.add_forces(xs, vs, t, f)
         self._accel(f, self.inv_mass, a)
-
-    def free_params(self):
-        """Gravity, drag and planes as the fused kernels take them (absent
-        ones as zeros / empty arrays): ``(gx, gy, gz, k, pp, pn, kr, mu)``,
-        for timing the kernels alone (``bench.threshold``)."""
-        return (*self._g3, self._k, *self._planes4)
-
-    def plane_params(self):
-        """The planes as the fused kernels take them, ``(pp, pn, kr, mu)``."""
-        return self._planes4
 
     def before_step(self, xs, vs):
         """Pinned particles hold still: their velocity is zeroed."""
@@ -238,9 +230,8 @@ class Plan:
         same bits as one call (every value goes through memory in the dtype
         either way)."""
         kernel = kfused.explicit_free.pick(self.n)
-        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], self.mass, self.inv_mass, *self._g3,
-               self._k, *self._planes4, self.v_rest(dt), self.dtype.type(dt), n, symplectic,
-               self.drag is not None)
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], self.mass, self.inv_mass, self._gd_rec,
+               self._planes_rec, self.v_rest(dt), self.dtype.type(dt), n, symplectic)
 
     def free_run_guarded(self, xs, vs, dt, n, symplectic, sx, sv, out0, out1, slice_size):
         """:meth:`free_run` as one launch of ``kernels.guard.fused_guarded``:
@@ -248,9 +239,8 @@ class Plan:
         ``sx, sv`` and scanned before and after its steps while in cache.
         Returns ``(xmax0, vmax0, bad0, xmax1, vmax1, bad1)``."""
         return kguard.fused_guarded.pick(self.n)(
-            xs, vs, sx, sv, self.mass, self.inv_mass, *self._g3, self._k, *self._planes4,
-            self.v_rest(dt), self.dtype.type(dt), n, symplectic, self.drag is not None,
-            slice_size, out0, out1)
+            xs, vs, sx, sv, self.mass, self.inv_mass, self._gd_rec, self._planes_rec,
+            self.v_rest(dt), self.dtype.type(dt), n, symplectic, slice_size, out0, out1)
 
     def free_bounds(self, xmax, vmax, span):
         """Bounds ``(max|x|, max|v|)`` after ``span`` [s] of free flight from
@@ -272,7 +262,7 @@ class Plan:
         operations as the method's step and :meth:`after_step`."""
         kernel = kfused.explicit_update.pick(self.n)
         kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], self.inv_mass,
-               *self._planes4, self.v_rest(dt), self.dtype.type(dt), symplectic)
+               self._planes_rec, self.v_rest(dt), self.dtype.type(dt), symplectic)
 
     def contacts(self):
         """The planes for contact events (:class:`Contacts`), or None."""

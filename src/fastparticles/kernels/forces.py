@@ -84,8 +84,7 @@ def accel(f, inv_mass, a):
 
 
 @twin(parallel_min=2_000)  # bench.threshold: parallel wins from 1e3 (2x at 5e3)
-def derivative_springs(xs, vs, mass, inv_mass, gx, gy, gz, k, drag, ptr, other, rest, cls,
-                       ks_t, kd_t, f, a):
+def derivative_springs(xs, vs, mass, inv_mass, grav_drag, springs, f, a):
     """The whole derivative of a scene with springs, in one pass per particle.
 
     ``f = 0 + m g (- k v) + sum of spring forces``, ``a = f * inv_mass``: the
@@ -105,23 +104,22 @@ def derivative_springs(xs, vs, mass, inv_mass, gx, gy, gz, k, drag, ptr, other, 
         Positions [m], velocities [m/s].
     mass, inv_mass : ndarray, shape (N,)
         [kg], [1/kg] (0 when pinned).
-    gx, gy, gz : float
+    grav_drag : tuple ``(gx, gy, gz, k, drag)``
         Gravity [m/s^2] (zeros when the scene has none: ``m * 0`` is the
-        cleared accumulator's 0).
-    k : float
-        Drag [kg/s], applied when ``drag``.
-    ptr : ndarray of int64, shape (N+1,)
-        CSR row pointers into the incidence arrays.
-    other : ndarray of int, shape (2M,)
-        For each incidence, the spring's other end.
-    rest : ndarray, shape (2M,)
-        Rest length [m] of each incidence's spring.
-    cls, ks_t, kd_t : ndarray
-        Per incidence, an index into the tables of stiffness ``ks_t`` [N/m]
-        and damping ``kd_t`` [N s/m] (few distinct values in practice).
+        cleared accumulator's 0); drag ``k`` [kg/s], applied when ``drag``
+        (bool).  Built once per scene contents by the Plan.
+    springs : tuple ``(ptr, other, rest, cls, ks_t, kd_t)``
+        The springs' CSR incidence, built once by the Plan: ``ptr`` int64
+        (N+1,) row pointers into the incidence arrays; ``other`` int (2M,),
+        for each incidence the spring's other end; ``rest`` (2M,), rest length
+        [m] of each incidence's spring; ``cls`` per incidence an index into the
+        tables of stiffness ``ks_t`` [N/m] and damping ``kd_t`` [N s/m] (few
+        distinct values in practice).
     f, a : ndarray, shape (3, N)
         Out: forces [N] and accelerations [m/s^2].
     """
+    gx, gy, gz, k, drag = grav_drag  # records unpacked before the loop (free)
+    ptr, other, rest, cls, ks_t, kd_t = springs
     for i in prange(f.shape[1]):
         xi = xs[0, i]
         yi = xs[1, i]

@@ -166,8 +166,8 @@ def _slices(X, Y, Z, VX, VY, VZ, lo, hi):
 
 
 @twin(parallel_min=50_000)  # bench.threshold: serial is as fast up to 2e4 (L1/L2-bound)
-def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu,
-                  v_rest, dt, n_steps, symplectic, drag):
+def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, grav_drag, planes, v_rest, dt,
+                  n_steps, symplectic):
     """Advance every particle ``n_steps`` steps of size ``dt``, in place.
 
     Parameters
@@ -177,12 +177,14 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
         state), of the scene's dtype.
     mass, inv_mass : ndarray, shape (N,)
         [kg] and [1/kg]; pinned particles have inv_mass 0 (and v = 0).
-    gx, gy, gz : float
-        Gravity [m/s^2].
-    k : float
-        Drag coefficient [kg/s], used only when ``drag``.
-    pp, pn : ndarray, shape (P, 3); kr, mu : ndarray, shape (P,)
-        Planes (point, unit normal, restitution, friction), P >= 0.
+    grav_drag : tuple ``(gx, gy, gz, k, drag)``
+        Gravity [m/s^2], the drag coefficient ``k`` [kg/s] (used only when
+        ``drag``) and ``drag`` (bool): whether the scene has drag (without it
+        no ``- k v`` is computed, exactly as the generic path computes none).
+        Built once per scene contents by the Plan.
+    planes : tuple ``(pp, pn, kr, mu)``
+        ``pp, pn`` (P, 3), ``kr, mu`` (P,): the planes (point, unit normal,
+        restitution, friction), P >= 0; built once by the Plan.
     v_rest : float
         Resting-contact speed [m/s] (see ``collisions.collide_one``).
     dt : float
@@ -191,10 +193,11 @@ def explicit_free(X, Y, Z, VX, VY, VZ, mass, inv_mass, gx, gy, gz, k, pp, pn, kr
     symplectic : bool
         False: forward Euler ``x += dt v; v += dt a`` from the start-of-step
         state; True: symplectic Euler ``v += dt a; x += dt v``.
-    drag : bool
-        Whether the scene has drag (without it no ``- k v`` is computed,
-        exactly as the generic path computes none).
     """
+    # Records unpacked before the particle loops (free; the loops below see
+    # plain scalars and arrays and stay vectorised).
+    gx, gy, gz, k, drag = grav_drag
+    pp, pn, kr, mu = planes
     n = X.shape[0]
     blocks = (n + BLOCK - 1) // BLOCK
     drift, p0x, p0y, p0z, n0x, n0y, n0z = _first_plane(pp, pn, dt, symplectic)
@@ -277,14 +280,14 @@ def _update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, dt, symplectic,
 
 
 @twin(parallel_min=5_000)  # bench.threshold: parallel wins from 2e3
-def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, pp, pn, kr, mu, v_rest, dt,
-                    symplectic):
+def explicit_update(X, Y, Z, VX, VY, VZ, AX, AY, AZ, inv_mass, planes, v_rest, dt, symplectic):
     """One explicit step from the acceleration ``AX, AY, AZ`` (N,) [m/s^2]
     and the plane collisions, in one pass: the update of forward or
     symplectic Euler followed by ``collisions.planes``, same operations.
     Used when particles are coupled (springs), so time cannot be fused.
     Other arguments as for :func:`explicit_free`.
     """
+    pp, pn, kr, mu = planes
     n = X.shape[0]
     n_planes = pp.shape[0]
     blocks = (n + BLOCK - 1) // BLOCK

@@ -141,8 +141,8 @@ _free_serial = _free.serial
 
 
 @twin
-def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu, v_rest, dt,
-                  n_steps, symplectic, drag, slice_size, out0, out1):
+def fused_guarded(xs, vs, sx, sv, mass, inv_mass, grav_drag, planes, v_rest, dt, n_steps,
+                  symplectic, slice_size, out0, out1):
     """The time-fused explicit step (``kernels.fused.explicit_free``, called
     unchanged) on slices of ``slice_size`` particles, each slice copied to the
     snapshot ``sx, sv`` and scanned before and scanned after its steps by the
@@ -162,8 +162,8 @@ def fused_guarded(xs, vs, sx, sv, mass, inv_mass, gx, gy, gz, k, pp, pn, kr, mu,
         mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
         _copy_rows(X, Y, Z, VX, VY, VZ, sx, sv, lo, hi)
         _put(out0, s, mx, mv, bad)
-        _free_serial(X, Y, Z, VX, VY, VZ, mass[lo:hi], inv_mass[lo:hi], gx, gy, gz, k, pp, pn,
-                     kr, mu, v_rest, dt, n_steps, symplectic, drag)
+        _free_serial(X, Y, Z, VX, VY, VZ, mass[lo:hi], inv_mass[lo:hi], grav_drag, planes,
+                     v_rest, dt, n_steps, symplectic)
         mx, mv, bad = _scan_rows(X, Y, Z, VX, VY, VZ)
         _put(out1, s, mx, mv, bad)
     a = _combine(out0, ns)
