@@ -174,9 +174,9 @@ def test_parallel_pcg_gives_the_same_bits():
     outs = []
     for kern in kimp.cg_solve.dispatchers:
         work = [np.zeros((3, len(mass))) for _ in range(6)]
-        it, res = kern(plan.mass, plan.inv_mass, 0.0, 0.1, f0, vs, sp.a, sp.b, sp.ks, sp.kd,
-                       u, c, sp.ptr, sp.spring, sp.sign, 1e-12, 200, *work,
-                       np.zeros((3, sp.count)))
+        it, res = kern(plan.mass, plan.inv_mass, 0.0, 0.1, f0, vs,
+                       (sp.a, sp.b, sp.ks, sp.kd, u, c, sp.ptr, sp.spring, sp.sign), 1e-12, 200,
+                       (*work, np.zeros((3, sp.count))))
         outs.append((it, work[0]))
     assert outs[0][0] == outs[1][0]
     assert np.array_equal(outs[0][1], outs[1][1])

@@ -132,7 +132,7 @@ def test_planes(rng, dtype, variant):
     v_rest = dtype.type(0.05)
     xs, vs = soa(x, dtype), soa(v, dtype)
     drift = dtype.type(0.01)
-    getattr(collisions.planes, variant)(xs, vs, inv, *arrays, v_rest, drift)
+    getattr(collisions.planes, variant)(xs, vs, inv, tuple(arrays), v_rest, drift)
     nplanes = [tuple(np.asarray(c, dtype) for c in p) for p in planes]
     wx, wv = naive.collide(x, v, inv, nplanes, v_rest, drift)
     np.testing.assert_allclose(xs.T, wx, **tol(dtype))

@@ -220,8 +220,7 @@ class Plan:
         """Collisions with every plane, after each step of every method;
         ``drift`` [s] as in ``kernels.collisions.collide_one``."""
         if self.planes is not None:
-            p = self.planes
-            self._collide(xs, vs, self.inv_mass, p.pp, p.pn, p.kr, p.mu, self.v_rest(dt),
+            self._collide(xs, vs, self.inv_mass, self._planes_rec, self.v_rest(dt),
                           self.dtype.type(drift))
 
     def free_run(self, xs, vs, dt, n, symplectic):

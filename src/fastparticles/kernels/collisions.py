@@ -307,16 +307,17 @@ def corner(X, Y, Z, VX, VY, VZ, i, pp, pn):
 
 
 @twin
-def planes(xs, vs, inv_mass, pp, pn, kr, mu, v_rest, drift):
+def planes(xs, vs, inv_mass, planes, v_rest, drift):
     """Collide every free particle with every plane, in place.
 
-    pp, pn (P, 3): plane points [m] and unit normals; kr, mu (P,);
-    v_rest [m/s]: normal speeds below it end in resting contact;
+    planes: the record ``(pp, pn, kr, mu)`` built once by the Plan: pp, pn
+    (P, 3) plane points [m] and unit normals; kr, mu (P,); v_rest [m/s]: normal speeds below it end in resting contact;
     drift [s]: see ``collide_one``.
     Pinned particles (inv_mass = 0) are left alone.  With two or more
     planes, a particle the in-order pass leaves behind one of them is put
     on the allowed side of all (``corner``).
     """
+    pp, pn, kr, mu = planes  # the record unpacked before the loop (free)
     X = xs[0]
     Y = xs[1]
     Z = xs[2]

@@ -137,20 +137,23 @@ def _matvec_particle(i, p, mass, inv_mass, kdrag, h, ptr, spring, sign, w, q):
 
 
 @twin
-def cg_solve(mass, inv_mass, kdrag, h, f0, v0, a, b, ks, kd, u, c, ptr, spring, sign,
-             tol, max_iter, dv, r, p, q, z, dinv, w):
+def cg_solve(mass, inv_mass, kdrag, h, f0, v0, cg_operator, tol, max_iter, cg_work):
     """Solve ``A dv = h (f0 + h df/dx v0)`` for ``dv`` (3, N) by Jacobi-PCG.
 
     mass, inv_mass (N,); kdrag [kg/s] (0 without drag); h [s]; f0 [N] and
-    v0 [m/s] (3, N); a, b, ks, kd (M,) springs; u (3, M), c (M,) from
-    :func:`spring_frames`; ptr, spring, sign: the CSR incidence.  Stops when
-    ``r^T z <= tol^2 r0^T z0`` or after ``max_iter`` iterations.  r, p, q, z,
-    dinv (3, N) and w (3, M) are work arrays.  Returns (iterations, the final
+    v0 [m/s] (3, N); ``cg_operator`` the record ``(a, b, ks, kd, u, c, ptr,
+    spring, sign)``: a, b, ks, kd (M,) springs, u (3, M), c (M,) from
+    :func:`spring_frames`, ptr, spring, sign the CSR incidence.  Stops when
+    ``r^T z <= tol^2 r0^T z0`` or after ``max_iter`` iterations.
+    ``cg_work`` the record ``(dv, r, p, q, z, dinv, w)``: dv (3, N) out, r, p,
+    q, z, dinv (3, N) and w (3, M) work arrays.  Returns (iterations, the final
     relative preconditioned residual ``sqrt(r^T z / r0^T z0)``).
 
     The ``prange`` loops stay here (a helper's loop would run serially in
     the parallel copy); their bodies are the helpers above.
     """
+    a, b, ks, kd, u, c, ptr, spring, sign = cg_operator  # records unpacked (free)
+    dv, r, p, q, z, dinv, w = cg_work
     n = mass.shape[0]
     m_springs = a.shape[0]
     h2 = h * h

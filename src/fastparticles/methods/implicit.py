@@ -82,10 +82,12 @@ class ImplicitEuler(Method):
         tol = self.cg_tol if self.cg_tol is not None else (
             1e-6 if system.dtype == np.float64 else 1e-5)
         max_iter = self.cg_max_iter if self.cg_max_iter is not None else max(100, 3 * n)
+        # The records pair the plan's operator with this state's work arrays
+        # (per step: ~1 us against a CG solve of several kernel passes).
         it, res = kimp.cg_solve.pick(n)(op.mass, op.inv_mass, op.kdrag, h, system.f, state.vs,
-                                        op.a, op.b, op.ks, op.kd, u, cl, op.ptr, op.spring,
-                                        op.sign, float(tol), int(max_iter), dv, r, p, q, z,
-                                        dinv, wsp)
+                                        (op.a, op.b, op.ks, op.kd, u, cl, op.ptr, op.spring,
+                                         op.sign), float(tol), int(max_iter),
+                                        (dv, r, p, q, z, dinv, wsp))
         state.method_data[self._STATS] = self._local.stats = (it, res)
         if not (np.isfinite(res) and np.isfinite(np.add.reduce(system.f, axis=None))):
             # A non-finite force makes CG stop at once with dv = 0, which
