@@ -25,8 +25,9 @@ from .planes import PlaneSet as _Planes
 
 __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
 
-#: The planes as the adaptive method's contact events take them.
-Contacts = namedtuple("Contacts", "inv_mass pp pn kr mu")
+#: The planes as the adaptive method's contact events take them (``planes``: the
+#: record ``(pp, pn, kr, mu)`` of ``kernels.contacts``, the Plan's stored one).
+Contacts = namedtuple("Contacts", "inv_mass pp pn kr mu planes")
 #: What implicit Euler's CG solve needs (``kernels.implicit.cg_solve``).
 ImplicitOperator = namedtuple(
     "ImplicitOperator", "mass inv_mass kdrag count a b ks kd rest ptr spring sign")
@@ -268,7 +269,7 @@ class Plan:
         p = self.planes
         if p is None:
             return None
-        return Contacts(self.inv_mass, p.pp, p.pn, p.kr, p.mu)
+        return Contacts(self.inv_mass, p.pp, p.pn, p.kr, p.mu, self._planes_rec)
 
     def implicit_operator(self):
         """The arrays of implicit Euler's CG solve (:class:`ImplicitOperator`):

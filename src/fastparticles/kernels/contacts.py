@@ -147,7 +147,7 @@ def _one_impact(a, b, pp, pn, kr, mu, p, th, h, v_rest, tol):
 
 
 @jit
-def contact_cut(y0, y1, a0, a1, inv_mass, pp, pn, kr, mu, h, rtol, atol):
+def contact_cut(y0, y1, a0, a1, inv_mass, planes, h, rtol, atol):
     """The step [s] to retry an rk45 step with so that its contact events
     stay within the tolerance, or ``inf`` when the step of ``h`` [s] from
     ``y0`` to ``y1`` (both (6, N): x rows then v rows) may stand.
@@ -165,8 +165,10 @@ def contact_cut(y0, y1, a0, a1, inv_mass, pp, pn, kr, mu, h, rtol, atol):
     particle with friction that stops within the step while the missed stop
     would move it by more than ``tol`` (``vt0 (h - t_stop) / 2``): the step
     is cut to the stop time plus ``tol / vt0``.  ``tol``, resting:
-    ``_contact_scales``.
+    ``_contact_scales``.  ``planes``: the record ``(pp, pn, kr, mu)`` built
+    once by the Plan (as for ``collisions.planes``).
     """
+    pp, pn, kr, mu = planes  # the record unpacked before the loop (free)
     best = np.inf
     a = np.empty(6)
     b = np.empty(6)
@@ -220,7 +222,7 @@ def contact_cut(y0, y1, a0, a1, inv_mass, pp, pn, kr, mu, h, rtol, atol):
 
 
 @jit
-def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
+def contact_apply(y0, xs, vs, inv_mass, planes, h, rtol, atol, buf):
     """Collide every free particle with every plane, in order, after an
     accepted rk45 step of ``h`` [s] from ``y0`` ((6, N)) to ``xs, vs``.
 
@@ -236,7 +238,9 @@ def contact_apply(y0, xs, vs, inv_mass, pp, pn, kr, mu, h, rtol, atol, buf):
     keeps the steps where that is off by more than the tolerance short);
     should that end behind the plane, it rests there.
     ``buf``: a work array of 8 values in the state's dtype (for the casts,
-    so that float32 stays float32 in ``collide_one``)."""
+    so that float32 stays float32 in ``collide_one``).  ``planes``: the
+    record ``(pp, pn, kr, mu)``, as for :func:`contact_cut`."""
+    pp, pn, kr, mu = planes
     a = np.empty(6)
     b = np.empty(6)
     xc = np.empty(6)

@@ -66,8 +66,8 @@ class _Run:
 
     def contact_cut(self, h):
         p, w = self.contacts, self.w
-        return krk.contact_cut(w.y0, self.y1, w.k[0, 3:], w.k[6, 3:], p.inv_mass, p.pp, p.pn,
-                               p.kr, p.mu, h, self.rtol, self.atol)
+        return krk.contact_cut(w.y0, self.y1, w.k[0, 3:], w.k[6, 3:], p.inv_mass, p.planes,
+                               h, self.rtol, self.atol)
 
     def attempt(self, h, last):
         """Steps from ``t`` tried until one is accepted.  Returns ``(h, last,
@@ -143,7 +143,7 @@ class _Run:
         st.h = h_next
         if self.contacts is not None:
             p = self.contacts
-            krk.contact_apply(w.y0, st.xs, st.vs, p.inv_mass, p.pp, p.pn, p.kr, p.mu, h,
+            krk.contact_apply(w.y0, st.xs, st.vs, p.inv_mass, p.planes, h,
                               self.rtol, self.atol, self.cbuf)
         else:
             sys.after_step(st, h, self.m.contact_drift * h)
