@@ -42,7 +42,7 @@ def kernels(n):
     s = scenes.rain(n)
     st, plan = state_of(s), s.plan("euler")
     xs, vs = st.xs, st.vs
-    free = (plan.mass, plan.inv_mass, plan._gd_rec, plan._planes_rec, plan.v_rest(1e-3),
+    free = (plan.mass, plan.inv_mass, plan.grav_drag_record, plan.planes_record, plan.v_rest(1e-3),
             np.float64(1e-3), 1, False)
     a = np.zeros_like(xs)
     c = scenes.cloth(n)
@@ -52,7 +52,7 @@ def kernels(n):
     yield "fused rain step", kfu.explicit_free, (xs[0], xs[1], xs[2], vs[0], vs[1], vs[2]) + free
     yield "explicit update", kfu.explicit_update, (
         xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], plan.inv_mass,
-        plan._planes_rec, plan.v_rest(1e-3), np.float64(1e-3), True)
+        plan.planes_record, plan.v_rest(1e-3), np.float64(1e-3), True)
     yield "springs derivative", kf.derivative_springs, (
         cst.xs, cst.vs, cplan.mass, cplan.inv_mass, (zero, zero, -9.81, 5e-4, True),
         (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t), cst.f, cst.scratch("a"))

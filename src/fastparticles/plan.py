@@ -94,8 +94,8 @@ class Plan:
         self._planes4 = (p.pp, p.pn, p.kr, p.mu)
         # The kernels' parameter records, built once per scene contents (a
         # tuple built per call costs ~0.7 us a launch; a stored one ~0.1 us).
-        self._planes_rec = self._planes4
-        self._gd_rec = (*self._g3, self._k, self.drag is not None)
+        self.planes_record = self._planes4
+        self.grav_drag_record = (*self._g3, self._k, self.drag is not None)
 
     # -- what the scene contains ------------------------------------------------
     @property
@@ -193,7 +193,7 @@ class Plan:
         with the same bits as the stages.
         """
         if self.one_pass:
-            self._one_pass(xs, vs, self.mass, self.inv_mass, self._gd_rec, self._csr, f, a)
+            self._one_pass(xs, vs, self.mass, self.inv_mass, self.grav_drag_record, self._csr, f, a)
             return
         self.derivative_stages(xs, vs, t, f, a)
 
@@ -221,7 +221,7 @@ class Plan:
         """Collisions with every plane, after each step of every method;
         ``drift`` [s] as in ``kernels.collisions.collide_one``."""
         if self.planes is not None:
-            self._collide(xs, vs, self.inv_mass, self._planes_rec, self.v_rest(dt),
+            self._collide(xs, vs, self.inv_mass, self.planes_record, self.v_rest(dt),
                           self.dtype.type(drift))
 
     def free_run(self, xs, vs, dt, n, symplectic):
@@ -230,8 +230,9 @@ class Plan:
         same bits as one call (every value goes through memory in the dtype
         either way)."""
         kernel = kfused.explicit_free.pick(self.n)
-        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], self.mass, self.inv_mass, self._gd_rec,
-               self._planes_rec, self.v_rest(dt), self.dtype.type(dt), n, symplectic)
+        kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], self.mass, self.inv_mass,
+               self.grav_drag_record, self.planes_record, self.v_rest(dt), self.dtype.type(dt), n,
+               symplectic)
 
     def free_run_guarded(self, xs, vs, dt, n, symplectic, sx, sv, out0, out1, slice_size):
         """:meth:`free_run` as one launch of ``kernels.guard.fused_guarded``:
@@ -239,7 +240,7 @@ class Plan:
         ``sx, sv`` and scanned before and after its steps while in cache.
         Returns ``(xmax0, vmax0, bad0, xmax1, vmax1, bad1)``."""
         return kguard.fused_guarded.pick(self.n)(
-            xs, vs, sx, sv, self.mass, self.inv_mass, self._gd_rec, self._planes_rec,
+            xs, vs, sx, sv, self.mass, self.inv_mass, self.grav_drag_record, self.planes_record,
             self.v_rest(dt), self.dtype.type(dt), n, symplectic, slice_size, out0, out1)
 
     def free_bounds(self, xmax, vmax, span):
@@ -262,14 +263,14 @@ class Plan:
         operations as the method's step and :meth:`after_step`."""
         kernel = kfused.explicit_update.pick(self.n)
         kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], self.inv_mass,
-               self._planes_rec, self.v_rest(dt), self.dtype.type(dt), symplectic)
+               self.planes_record, self.v_rest(dt), self.dtype.type(dt), symplectic)
 
     def contacts(self):
         """The planes for contact events (:class:`Contacts`), or None."""
         p = self.planes
         if p is None:
             return None
-        return Contacts(self.inv_mass, p.pp, p.pn, p.kr, p.mu, self._planes_rec)
+        return Contacts(self.inv_mass, p.pp, p.pn, p.kr, p.mu, self.planes_record)
 
     def implicit_operator(self):
         """The arrays of implicit Euler's CG solve (:class:`ImplicitOperator`):
