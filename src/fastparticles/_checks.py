@@ -252,17 +252,20 @@ def box_bounds(low, high, name="high"):
     return lo, hi
 
 
-def pairs(value, name, n=None, numbering=""):
+def pairs(value, name, n=None, numbering="", shape_desc="(m, 2)"):
     """Spring pairs: an (m, 2) int64 array of two different particles each,
-    below ``n`` when given (``numbering`` says how particles are numbered)."""
-    p = indices(value, name, n=np.iinfo(np.int64).max, shape_desc="(m, 2)", ndim=2, last=2)
+    below ``n`` when given (``numbering`` says how particles are numbered).
+    The one rule for the API's ``Springs`` and scene files' ``[[springs]]``."""
+    p = indices(value, name, n=np.iinfo(np.int64).max, shape_desc=shape_desc, ndim=2, last=2)
     same = p[:, 0] == p[:, 1]
     beyond = p.max(axis=1) >= n if n is not None and p.size else np.zeros(len(p), bool)
     if np.any(same | beyond):
         i = int(np.argmax(same | beyond))
-        of = f" of the scene's {n}" if n is not None else ""
+        of = "" if n is None else (f" of the scene's {n}" if n else " of the scene's 0 particles")
         valid = f" (valid: 0..{n - 1}{numbering})" if n else \
-            (" (there are no particles yet)" if n == 0 else "")
+            (" (there are none yet)" if n == 0 else "")
+        why = (f"spring {i} joins particle {int(p[i, 0])} to itself" if same[i] else
+               f"particle {int(p[i].max())} is out of range: add the particles first")
         raise ValueError(f"{name}: pair {p[i].tolist()} is not two different "
-                         f"particles{of}{valid}, at item {i}")
+                         f"particles{of}{valid}, at item {i} ({why})")
     return p

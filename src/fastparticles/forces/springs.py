@@ -54,12 +54,7 @@ class Springs(Record):
 
     def __init__(self, pairs: npt.ArrayLike, ks: npt.ArrayLike = 500.0, kd: npt.ArrayLike = 0.5,
                  rest: npt.ArrayLike | None = None) -> None:
-        p = _checks.indices(pairs, "Springs.pairs", n=np.iinfo(np.int64).max,
-                            shape_desc="(n_springs, 2)", ndim=2, last=2)
-        if p.size and np.any(p[:, 0] == p[:, 1]):
-            i = int(np.argmax(p[:, 0] == p[:, 1]))
-            raise ValueError(f"Springs.pairs: spring {i} joins particle {int(p[i, 0])} "
-                             "to itself; each spring needs two different particles")
+        p = _checks.pairs(pairs, "Springs.pairs", shape_desc="(n_springs, 2)")
         m = p.shape[0]
         self._set(
             pairs=frozen(p),
@@ -73,12 +68,7 @@ class Springs(Record):
         (``rest=None``: the lengths at ``xs`` now); ValueError when a pair
         names a particle the scene does not have."""
         pairs = self.pairs
-        if pairs.size and pairs.max() >= n:
-            s = int(np.argmax(pairs.max(axis=1) >= n))
-            raise ValueError(f"Springs.pairs: spring {s} names particle {int(pairs[s].max())}, "
-                             f"out of range for the scene's {n} particles "
-                             f"({f'valid: 0..{n - 1}' if n else 'none yet'}); "
-                             "add the particles first")
+        _checks.pairs(pairs, "Springs.pairs", n, shape_desc="(n_springs, 2)")
         if self.rest is None:
             x64 = xs.astype(np.float64)
             rest = np.linalg.norm(x64[:, pairs[:, 0]] - x64[:, pairs[:, 1]], axis=0)
