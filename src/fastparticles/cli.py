@@ -335,6 +335,9 @@ def main(argv=None):
     import signal, threading  # SIGTERM ends a run as Ctrl-C does (partial, lock removed)
 
     def terminated(signum, frame):  # in the main process only: batch workers keep SIG_DFL
+        from .runner import request_stop
+
+        request_stop(128 + signum)  # in case the raise below is swallowed (numba compiling)
         raise SystemExit(128 + signum)  # unwinds through the writers' cleanup: exit 143
     term = (signal.signal(signal.SIGTERM, terminated) if args.command == "run" and
             threading.current_thread() is threading.main_thread() else None)

@@ -100,6 +100,19 @@ def progress_bar(total, show, desc="run"):
     return tqdm.tqdm(total=total, desc=desc, unit="step", file=sys.stderr, dynamic_ncols=True)
 
 
+#: Exit status a signal handler asked for (``request_stop``), or None.
+STOP = None
+
+
+def request_stop(status):
+    """Ask the run in progress to stop at its next recorded frame with exit
+    ``status``.  The CLI's SIGTERM handler raises SystemExit itself, but an
+    exception raised while Numba is compiling (inside a ctypes callback) is
+    swallowed there; this flag makes the run stop all the same."""
+    global STOP
+    STOP = status
+
+
 def execute(scene, settings, writer=None, progress=False, desc="run"):
     """Run ``scene`` as ``settings`` say, writing frames to ``writer``.
 
@@ -115,6 +128,8 @@ def execute(scene, settings, writer=None, progress=False, desc="run"):
 
     def record():
         nonlocal frames
+        if STOP is not None:
+            raise SystemExit(STOP)  # the writers' cleanup runs on the way out
         x = scene.x
         if not np.all(np.isfinite(x)) or not np.all(np.isfinite(scene.v)):
             raise RunFailed(f"the state became non-finite by t = {scene.t:.6g} s: the scene is "
