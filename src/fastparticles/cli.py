@@ -339,6 +339,8 @@ def main(argv=None):
 
         request_stop(128 + signum)  # in case the raise below is swallowed (numba compiling)
         raise SystemExit(128 + signum)  # unwinds through the writers' cleanup: exit 143
+    from . import runner
+    runner.STOP = None  # a stop asked of an earlier in-process call does not carry over
     term = (signal.signal(signal.SIGTERM, terminated) if args.command == "run" and
             threading.current_thread() is threading.main_thread() else None)
     try:
