@@ -211,12 +211,12 @@ def test_float32_tracks_float64(method, rng):
 def test_run_counts_steps_and_records():
     s = fp.Scene()
     s.add_particles([[0, 0, 0]], v=[[1, 0, 0]])
-    traj = s.run(0.3, dt=0.1, record_every=1, record_v=True)  # 0.3/0.1 = 2.9999999999999996
+    traj = s.run(0.3, dt=0.1, record_every=1, record_v=True, method="euler")  # 0.3/0.1 = 2.9999999999999996
     assert traj.steps == 3 and len(traj) == 4
     np.testing.assert_allclose(traj.t, [0, 0.1, 0.2, 0.3], rtol=1e-15)
     np.testing.assert_allclose(traj.x[:, 0, 0], [0, 0.1, 0.2, 0.3], rtol=1e-15)
     assert traj.v.shape == (4, 1, 3)
-    traj = s.run(1.0, dt=0.1, record_every=3)  # from t = 0.3: 7 steps, frames 0, 3, 6, 7
+    traj = s.run(1.0, dt=0.1, record_every=3, method="euler")  # from t = 0.3: 7 steps, frames 0, 3, 6, 7
     assert traj.steps == 7
     np.testing.assert_allclose(traj.t, [0.3, 0.6, 0.9, 1.0], rtol=1e-14)
     assert traj.v is None and traj.x.shape == (4, 1, 3)
@@ -225,7 +225,7 @@ def test_run_counts_steps_and_records():
 def test_empty_scene_steps():
     s = fp.Scene()
     s.add(fp.Gravity())
-    s.step(0.01, n=10)
-    traj = s.run(1.0, dt=0.1)
+    s.step(0.01, n=10, method="euler")
+    traj = s.run(1.0, dt=0.1, method="euler")
     assert s.n == 0 and traj.x.shape == (2, 0, 3)
     assert s.energy() == (0.0, 0.0, 0.0)

@@ -86,7 +86,7 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(np, "savez", boom)
-    a.step(1e-3, n=3)
+    a.step(1e-3, n=3, method="euler")
     with pytest.raises(OSError, match="disk full"):
         a.save(path)
     assert path.read_bytes() == good
@@ -122,5 +122,5 @@ def test_field_from_main_needs_to_be_passed(tmp_path):
     with pytest.raises(ValueError, match="fields="):
         fp.Scene.load(path)
     b = fp.Scene.load(path, fields={0: ns["f"]})
-    b.step(0.1)
+    b.step(0.1, method="euler")
     assert b.v[0, 2] == pytest.approx(0.1)

@@ -82,7 +82,7 @@ def test_full_disk_keeps_the_old_checkpoint(where, tmp_path, monkeypatch):
     good = path.read_bytes()
     # Someone else's file that looks like a temporary: never touched.
     (tmp_path / ".ck.npz-other.tmp").write_text("theirs")
-    a.step(1e-3, n=7)
+    a.step(1e-3, n=7, method="euler")
     if where == "savez":
         monkeypatch.setattr(np, "savez", _partial_then_enospc)
     elif where == "fsync":
@@ -132,7 +132,7 @@ def test_read_only_directory_names_the_path(tmp_path):
 def test_save_overwrites_its_own_checkpoint(tmp_path):
     a = scene()
     path = a.save(tmp_path / "ck.npz")
-    a.step(2e-3, n=9)
+    a.step(2e-3, n=9, method="euler")
     a.save(path)
     b = fp.Scene.load(path)
     assert b.t == a.t and b.x.tobytes() == a.x.tobytes()

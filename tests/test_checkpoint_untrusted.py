@@ -165,7 +165,7 @@ def test_two_given_functions_of_one_name_are_ambiguous(tmp_path):
     with pytest.raises(ValueError, match="fields=\\{0: fn\\}"):
         fp.Scene.load(path, fields=[w1, w2])
     b = fp.Scene.load(path, fields={0: w2})
-    b.step(0.1)
+    b.step(0.1, method="euler")
     assert b.v[0, 0] == pytest.approx(-0.05)
 
 

@@ -84,7 +84,7 @@ def test_no_friction_keeps_tangential_speed():
     s.add_particles([[0, 0, 0]], v=[[1.5, -0.5, 0]])
     s.add(fp.Gravity())
     s.add(fp.Plane(friction=0.0))
-    s.step(1e-3, n=1000)
+    s.step(1e-3, n=1000, method="euler")
     np.testing.assert_array_equal(s.v[0, :2], [1.5, -0.5])
 
 

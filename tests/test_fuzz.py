@@ -94,7 +94,7 @@ def test_add_particles(dtype, x, v, mass):
     if attempt(s, lambda: s.add_particles(x, v=v, mass=mass)):
         assert s.n >= n0 and np.all(np.isfinite(s.x)) and np.all(np.isfinite(s.v))
         assert np.all(s.mass > 0) and np.all(np.isfinite(s.inv_mass))
-        s.step(1e-3, n=2)
+        s.step(1e-3, n=2, method="euler")
 
 
 @SETTINGS
@@ -112,7 +112,7 @@ def test_pin(dtype, idx):
     s = base_scene(dtype)
     if attempt(s, lambda: s.pin(idx)):
         x = s.x[s.pinned].copy()
-        s.step(1e-3, n=3)
+        s.step(1e-3, n=3, method="euler")
         np.testing.assert_array_equal(s.x[s.pinned], x)
 
 
@@ -126,7 +126,7 @@ def test_plane_gravity_drag(dtype, point, normal, kr, mu):
     attempt(s, lambda: s.add(fp.Drag(kr)))
     x0, v0 = s.x.copy(), s.v.copy()
     try:
-        s.step(1e-3)
+        s.step(1e-3, method="euler")
     except fp.InstabilityError:
         # A valid but huge drag (k dt / m >> 2) blows forward Euler up: the
         # guard must then leave the scene as it was.
@@ -154,7 +154,7 @@ def test_run(dtype, t_end, every):
     s.t = 0.5
     if isinstance(t_end, (int, float)) and np.isfinite(t_end) and t_end > 0.6:
         t_end = 0.5 + (t_end % 0.1)  # a valid but bounded horizon: the fuzz is about input, not length
-    attempt(s, lambda: s.run(t_end, dt=1e-2, record_every=every))
+    attempt(s, lambda: s.run(t_end, dt=1e-2, record_every=every, method="euler"))
 
 
 @SETTINGS
@@ -178,7 +178,7 @@ def test_empty_scene_everything():
     with pytest.raises(ValueError):
         s.pin([0])
     s.pin([])
-    assert s.run(1.0, dt=0.1).x.shape == (2, 0, 3)
+    assert s.run(1.0, dt=0.1, method="euler").x.shape == (2, 0, 3)
 
 
 GUARD = textwrap.dedent("""

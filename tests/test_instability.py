@@ -270,7 +270,7 @@ def test_nonfinite_at_start_is_reported():
     s = spring_pair()
     s.x[1, 0] = np.nan  # through the live view: the setter would refuse it
     with pytest.raises(fp.InstabilityError, match="start of the call"):
-        s.step(1e-3)
+        s.step(1e-3, method="euler")
 
 
 @pytest.mark.parametrize("n", [0, 1, 4095, 4097, 30000])

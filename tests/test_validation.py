@@ -15,7 +15,7 @@ def populated(dtype=np.float64):
     s.add(fp.Springs([[0, 1], [1, 2]], ks=10.0, kd=0.1))
     s.add(fp.Plane())
     s.pin([3])
-    s.step(1e-3, n=3)
+    s.step(1e-3, n=3, method="euler")
     return s
 
 
@@ -171,7 +171,7 @@ def test_good_inputs_accepted():
     s.add(fp.Springs(np.zeros((0, 2), np.int64)))
     s.add(fp.Springs(np.array([[0, 1]], np.uint8), ks=[5.0], rest=[0.5]))
     s.pin(np.array([0], np.int32))
-    s.step(np.float32(1e-3), n=np.int64(3))
+    s.step(np.float32(1e-3), n=np.int64(3), method="euler")
     assert s.x.dtype == np.float32
 
 

@@ -73,6 +73,9 @@ def _for_the_run(message):
     message = re.sub(r"The scene is left at the last good state: step \d+, t = \S+ s\. ?", "",
                      message)
     message = re.sub(r'method="(\w+)"', r"--method \1", message)
+    # The fix's dt is the --dt option (or the file's run.dt).
+    message = re.sub(r"(Fix: a smaller|e\.g\.|with) dt\b", r"\1 --dt", message)
+    message = message.replace("--dt = ", "--dt ")
     return message.replace("this call", "the run")
 
 
@@ -154,12 +157,8 @@ def execute(scene, settings, writer=None, progress=False, desc="run"):
             if first is None:
                 first = time.perf_counter()
     except InstabilityError as e:
-        sdt = e.stable_dt
-        hint = (f"use a smaller --dt (stable_dt estimate {sdt:.3g} s) or --method implicit_euler"
-                if sdt is not None and 0 < sdt < math.inf else
-                "use a smaller --dt or --method implicit_euler")
-        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {_for_the_run(str(e))} ({hint})") \
-            from None
+        # The message's fix names the methods and --dt that would work.
+        raise RunFailed(f"unstable at t = {scene.t:.6g} s: {_for_the_run(str(e))}") from None
     finally:
         bar.close()
     end = time.perf_counter()

@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-__all__ = ["limits", "analysis", "stable_dt", "explain"]
+__all__ = ["limits", "analysis", "stable_dt", "explain", "alternatives"]
 
 _LIMITS: dict = {}
 
@@ -185,9 +185,14 @@ def stable_dt(plan, method):
     return analysis(plan).stable_dt(method)
 
 
-def explain(plan, method, dt):
+def explain(plan, method, dt, others=()):
     """A sentence on the likely cause of a blow-up of ``method`` (a method
-    object) with step ``dt`` [s] (None: adaptive) and its fix."""
+    object) with step ``dt`` [s] (None: adaptive) and its fix.
+
+    ``others``: ``(name, stable_dt)`` of the other fixed-step methods the
+    fix may name (the caller asks each registered method through the system
+    protocol; this module knows no method): those with a positive estimate
+    are named with it (:func:`alternatives`)."""
     an = analysis(plan)
     sdt = an.stable_dt(method)
     parts = an.causes
@@ -202,10 +207,48 @@ def explain(plan, method, dt):
     else:
         where = (f" dt = {dt:g} s is {dt / sdt:.3g} times scene.stable_dt({method.name!r}) = "
                  f"{sdt:.4g} s;")
-    fix = "Fix: "
+    other = alternatives(others)
     if 0 < sdt < math.inf:
-        fix += f"a smaller dt, e.g. dt = {0.5 * sdt:.3g} s (half the estimate), "
+        fix = f"Fix: a smaller dt, e.g. dt = {0.5 * sdt:.3g} s (half the estimate)"
+        fix += f", or {other}." if other else "."
+    elif sdt == 0 and other:
+        fix = f"Fix: {other}."
     else:
-        fix += "a smaller dt, "
-    fix += ("or method=\"implicit_euler\" (unconditionally stable for springs and drag).")
+        fix = "Fix: a smaller dt" + (f", or {other}." if other else ".")
     return f"Likely cause: {cause};{where} {fix}"
+
+
+def alternatives(others):
+    """The methods that would work, as a phrase: ``use method="a" or
+    method="b" with dt <= 0.0031 s, method="c" with dt <= ... s (their
+    stable_dt), or method="d" (no step limit from springs or drag)`` from
+    ``(name, stable_dt)`` pairs; a method with estimate 0 (unstable at any dt)
+    is left out, methods whose estimates agree to 2 digits (rounded down, so
+    the dt named is never above the estimate) are named together, the
+    largest estimate first and the unlimited last.  "" when none is left."""
+    groups: dict = {}
+    for name, sdt in others:
+        if sdt is None or not sdt > 0:
+            continue
+        key = "inf" if math.isinf(sdt) else f"{_down2(sdt):.2g}"
+        groups.setdefault(key, (sdt, []))[1].append(f'method="{name}"')
+    if not groups:
+        return ""
+    ranked = sorted(groups.items(), key=lambda kv: (math.isinf(kv[1][0]), -kv[1][0]))
+    phrases = []
+    for key, (sdt, names) in ranked:
+        who = " or ".join(names)
+        phrases.append(f"{who} (no step limit from springs or drag)" if key == "inf"
+                       else f"{who} with dt <= {key} s")
+    limited = [p for (key, _), p in zip(ranked, phrases) if key != "inf"]
+    if limited:
+        phrases[len(limited) - 1] += " (their stable_dt)"
+    if len(phrases) > 1:
+        phrases[-1] = "or " + phrases[-1]
+    return "use " + ", ".join(phrases)
+
+
+def _down2(x):
+    """``x`` > 0 rounded down to 2 significant digits."""
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.floor(x / scale * (1 + 1e-12)) * scale

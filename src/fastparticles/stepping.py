@@ -81,9 +81,10 @@ class Stepping:
     def _init_busy(self) -> None:
         self._busy = threading.Lock()
 
-    def stable_dt(self, method: str) -> float:
-        """The largest stable fixed step [s] of ``method`` for this scene (an
-        estimate; ``inf`` where there is no limit).
+    def stable_dt(self, method: str = methods.DEFAULT) -> float:
+        """The largest stable fixed step [s] of ``method`` (default
+        ``methods.DEFAULT``) for this scene (an estimate; ``inf`` where there
+        is no limit).
 
         From the stiffest spring mode, ``omega_max^2 <= max_i sum_s ks_s (1/m_i
         + 1/sqrt(m_i m_j))`` (``2 sqrt(ks/m)`` for a uniform chain), and the
@@ -112,7 +113,7 @@ class Stepping:
         if dt > limit:
             warnings.warn(f"dt = {dt:g} s is above scene.stable_dt({integ.name!r}) = "
                           f"{limit:.4g} s, the run is likely to blow up. "
-                          + stability.explain(self.plan(), integ, dt),
+                          + self._system().explain(integ, dt),
                           StabilityWarning, stacklevel=4)  # via exclusive
 
     @staticmethod
@@ -120,10 +121,12 @@ class Stepping:
         return _checks.count(value, "check_every", low=0)
 
     @exclusive
-    def step(self, dt: float, n: int = 1, method: str = "euler", rtol: float = 1e-6,
+    def step(self, dt: float, n: int = 1, method: str = methods.DEFAULT, rtol: float = 1e-6,
              atol: float = 1e-9, check_every: int = CHECK_EVERY,
              max_steps: int = MAX_STEPS) -> Self:
-        """Advance ``n`` fixed steps of ``dt`` [s] with ``method``.
+        """Advance ``n`` fixed steps of ``dt`` [s] with ``method`` (default
+        ``methods.DEFAULT``, ``"symplectic_euler"``; ``fp.methods()`` lists
+        them).
 
         An adaptive method (``rk45``) instead steps from ``t`` to exactly
         ``t + n dt`` with its own step sizes, controlled by ``rtol`` and
@@ -169,12 +172,13 @@ class Stepping:
         return self
 
     @exclusive
-    def run(self, t_end: float, dt: float = 1e-3, method: str = "euler",
+    def run(self, t_end: float, dt: float = 1e-3, method: str = methods.DEFAULT,
             record_every: int | None = None, record_v: bool = False, rtol: float = 1e-6,
             atol: float = 1e-9, check_every: int = CHECK_EVERY,
             max_steps: int = MAX_STEPS) -> Trajectory:
         """Run to the absolute time ``t_end`` [s]; returns a :class:`Trajectory`.
 
+        ``method`` as in :meth:`step` (default ``"symplectic_euler"``).
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
         start, every ``record_every`` steps, and at the end.
 

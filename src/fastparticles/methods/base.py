@@ -27,7 +27,7 @@ import numpy as np
 
 from .. import stability
 from ..guard import CHECK_EVERY, Guard
-from .registry import first_order_names
+from .registry import first_order_names, get, names
 
 __all__ = ["Method", "ParticleSystem", "Stages", "flat", "record_times", "step_count",
            "MAX_STEPS"]
@@ -108,7 +108,20 @@ class ParticleSystem:
         return stability.stable_dt(self.plan, method)
 
     def explain(self, method, dt):
-        return stability.explain(self.plan, method, dt)
+        return stability.explain(self.plan, method, dt, others(self, method))
+
+
+def others(system, method):
+    """``(name, stable_dt)`` of every registered fixed-step method other than
+    ``method`` that can step ``system``, each asked through the system
+    protocol (``system.stable_dt``): the candidates a blow-up's fix names."""
+    out = []
+    for name in names():
+        m = get(name)
+        if m is method or m.adaptive or not (m.first_order_ok or system.second_order):
+            continue
+        out.append((name, system.stable_dt(m)))
+    return out
 
 
 def flat(a):

@@ -9,7 +9,13 @@ if TYPE_CHECKING:
 
     _M = TypeVar("_M", bound=type[Method])
 
-__all__ = ["register", "get", "names", "first_order_names"]
+__all__ = ["register", "get", "names", "first_order_names", "DEFAULT"]
+
+#: The method ``Scene.step``, ``Scene.run``, scene files' ``[run] method`` and
+#: the CLI use when none is named: symplectic Euler suits most scenes (first
+#: order like Euler at the same cost, but stable on undamped springs below
+#: ``stable_dt``, where forward Euler is unstable at any dt).
+DEFAULT = "symplectic_euler"
 
 _REGISTRY: dict[str, Method] = {}
 

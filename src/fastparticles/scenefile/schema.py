@@ -84,7 +84,7 @@ SECTIONS = {
         "description": (text, "", '"what this scene shows"'),
     },
     "run": {
-        "method": (_method, "symplectic_euler", '"symplectic_euler"'),
+        "method": (_method, _methods.DEFAULT, '"symplectic_euler"'),
         "dt": (real(0.0, True), 1e-3, "1e-3"),
         "t_end": (real(0.0), None, "2.0"),
         "steps": (integer(0), None, "2000"),
@@ -169,7 +169,7 @@ def _too_many_steps(steps, t_end, dt):
 class RunSettings:
     """How to run a scene: [run] of the file, after command-line overrides."""
 
-    method: str = "symplectic_euler"
+    method: str = _methods.DEFAULT
     dt: float = 1e-3
     t_end: float | None = None
     steps: int | None = None
