@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InstabilityError
+from .methods import step_time
 
 __all__ = ["RunFailed", "Report", "execute", "progress_bar"]
 
@@ -125,6 +126,7 @@ def execute(scene, settings, writer=None, progress=False, desc="run"):
     tol = {k: getattr(settings, k) for k in ("rtol", "atol") if getattr(settings, k) is not None}
     steps, every, dt = settings.n_steps(), settings.every(), settings.dt
     t0, n = scene.t, scene.n
+    t_stop = t0 + (settings.t_end if settings.t_end is not None else steps * dt)
     e0 = tuple(scene.energy())
     bar = progress_bar(steps, progress, desc)
     frames = 0
@@ -149,7 +151,9 @@ def execute(scene, settings, writer=None, progress=False, desc="run"):
         record()
         while done < steps:
             c = min(every, steps - done)
-            traj = scene.run(t0 + (done + c) * dt, dt=dt, method=settings.method, **tol)
+            # Interval ends t0 + k dt (no drift); the last is t_end itself.
+            end = step_time(t0, t_stop, dt, done + c, steps)
+            traj = scene.run(end, dt=dt, method=settings.method, **tol)
             done += c
             taken += traj.steps
             record()

@@ -180,7 +180,10 @@ class Stepping:
 
         ``method`` as in :meth:`step` (default ``"symplectic_euler"``).
         Takes ``round((t_end - t) / dt)`` steps.  Frames are recorded at the
-        start, every ``record_every`` steps, and at the end.
+        start, every ``record_every`` steps, and at the end.  Recorded times
+        are ``t + k dt`` (a product, not a running sum), and the last is
+        ``t_end`` itself when the steps span it within rounding
+        (``methods.step_time``).
 
         An adaptive method (``rk45``) chooses its own steps under ``rtol`` and
         ``atol`` (relative and absolute error per step, Hairer's norm) and
@@ -247,8 +250,11 @@ class Stepping:
                     max_steps=max_steps - n_steps)[0]
                 record(j)
         else:
+            t0, done = st.t, 0
             for j, c in enumerate(chunks, start=1):
                 integ.advance(system, st, dt, c, check_every=0, guard=guard)
+                done += c
+                st.t = methods.step_time(t0, t_end, dt, done, n_steps)  # no drift; lands on t_end
                 record(j)
         if guard is not None:
             guard.finish()

@@ -183,6 +183,7 @@ class Tracers:
         if not (integ.adaptive and record_every is None):
             methods.step_count(t_end - st.t, dt, max_steps)  # ValueError when absurd
         targets = methods.record_times(st.t, t_end, dt, record_every)
+        t0, total = st.t, int(round((t_end - st.t) / dt))
         ts = [st.t]
         frames = [st.xs.T.copy()]
         steps = 0
@@ -194,6 +195,7 @@ class Tracers:
                 k = int(round((target - st.t) / dt))
                 integ.advance(self._system, st, dt, k)
                 steps += k
+                st.t = methods.step_time(t0, t_end, dt, steps, total)  # as Scene.run
             ts.append(st.t)
             frames.append(st.xs.T.copy())
         return Trajectory(t=np.array(ts), x=np.array(frames), steps=steps)

@@ -13,7 +13,7 @@ import sys
 import types
 
 from ..guard import CHECK_EVERY, GROWTH, Guard
-from .base import MAX_STEPS, Method, ParticleSystem, record_times, step_count
+from .base import MAX_STEPS, Method, ParticleSystem, record_times, step_count, step_time
 from .registry import DEFAULT, get, names, register
 from . import explicit as _explicit  # noqa: F401  (registers euler .. verlet)
 from . import adaptive as _adaptive  # noqa: F401  (registers rk45)
@@ -24,7 +24,7 @@ from .implicit import ImplicitEuler
 
 __all__ = ["Method", "ExplicitRK", "DormandPrince", "ImplicitEuler", "ParticleSystem", "Guard",
            "register", "get", "names", "record_times", "step_count", "CHECK_EVERY", "GROWTH",
-           "MAX_STEPS", "MAX_REJECT", "DEFAULT"]
+           "MAX_STEPS", "MAX_REJECT", "DEFAULT", "step_time"]
 
 
 class _CallableModule(types.ModuleType):

@@ -30,7 +30,7 @@ from ..guard import CHECK_EVERY, Guard
 from .registry import first_order_names, get, names
 
 __all__ = ["Method", "ParticleSystem", "Stages", "flat", "record_times", "step_count",
-           "MAX_STEPS"]
+           "step_time", "MAX_STEPS", "LAND_RTOL"]
 
 #: Default cap on the steps of one call (``max_steps=`` of ``Scene.step``,
 #: ``Scene.run`` and ``Tracers``): a fixed-step call that needs more is a
@@ -272,6 +272,30 @@ def record_times(t0, t_end, dt, record_every):
     n_steps = int(round((t_end - t0) / dt))
     out = [t0 + j * dt for j in range(record_every, n_steps, record_every)]
     return [t for t in out if t < t_end] + [t_end]
+
+
+#: A run lands on ``t_end`` when its ``n`` steps of ``dt`` span ``t_end - t0``
+#: within this relative tolerance (:func:`step_time`).
+LAND_RTOL = 1e-9
+
+
+def step_time(t0, t_end, dt, k, n_steps):
+    """The time [s] after step ``k`` of a fixed-step run of ``n_steps``
+    steps of ``dt`` from ``t0`` to ``t_end``.
+
+    ``t0 + k dt``, one product rather than a running sum (``0.1 + 0.1 + 0.1
+    != 3 * 0.1``), so recorded times do not drift; and ``t_end`` itself
+    after the last step when ``n_steps dt`` is ``t_end - t0`` within
+    rounding (``LAND_RTOL`` of the span, plus a few ulps of the times): a
+    run that ends at 2.0 records 2.0, not 2.0000000000000013.  A span that
+    is not a whole number of steps ends at ``t0 + n_steps dt``, as before.
+    """
+    if k == n_steps:
+        span = t_end - t0
+        tol = LAND_RTOL * abs(span) + 8 * np.finfo(np.float64).eps * max(abs(t0), abs(t_end))
+        if abs(n_steps * dt - span) <= tol:
+            return t_end
+    return t0 + k * dt
 
 
 def step_count(span, dt, max_steps, what="t_end"):

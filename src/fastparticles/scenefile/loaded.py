@@ -46,7 +46,9 @@ class LoadedScene:
         """
         s, scene = self.settings, self.scene
         tol = {k: getattr(s, k) for k in ("rtol", "atol") if getattr(s, k) is not None}
-        return scene.run(scene.t + s.n_steps() * s.dt, dt=s.dt, method=s.method,
+        # Ends on the file's t_end itself (Scene.run lands on it), not n dt.
+        span = s.t_end if s.t_end is not None else s.n_steps() * s.dt
+        return scene.run(scene.t + span, dt=s.dt, method=s.method,
                          record_every=s.every(), record_v=bool(s.record_v), **tol)
 
 
