@@ -279,6 +279,7 @@ def _gone(pid):
         return True
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sigint_to_the_batch_process_alone_stops_its_workers(tmp_path):
     import signal

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import numba
+import pytest
 
 import fastparticles
 from fastparticles import _jit, kernels
@@ -68,6 +69,7 @@ def run(cache_dir):
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_second_process_compiles_nothing(tmp_path):
     first = run(tmp_path)
     assert first["misses"], "the first process, on an empty cache, must compile"
@@ -146,6 +148,7 @@ print(repr(out[5]), sum(st.cache_hits.values()))
 """
 
 
+@pytest.mark.slow
 def test_an_edit_to_an_inlined_callee_recompiles_its_caller(tmp_path):
     # collisions.collide_all calls _lanes.collide_one: Numba's own check
     # sees only collisions.py, which this edit leaves alone.

@@ -69,6 +69,7 @@ print("BAD", ";".join(sorted(set(bad))) or "none")
 """
 
 
+@pytest.mark.slow
 def test_float32_kernels_have_no_double_arithmetic(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))  # fresh compiles: inspectable IR
     res = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,

@@ -14,6 +14,7 @@ fails instead of hanging the suite.
 
 import sys
 import threading
+import time
 
 import numba
 import numpy as np
@@ -413,7 +414,7 @@ def test_one_scene_from_two_threads_at_once_is_refused_not_corrupted():
     # Two threads stepping one scene lost steps silently (t = 0.249 instead
     # of 0.4); a second concurrent call is now a RuntimeError, and no step is
     # lost: t counts exactly the steps of the calls that ran.
-    x, pairs, _, _ = fp.builders.cloth((30, 30), spacing=0.02, origin=(0, 0, 1))
+    x, pairs, _, _ = fp.builders.cloth((12, 12), spacing=0.02, origin=(0, 0, 1))
     s = fp.Scene()
     s.add_particles(x, mass=0.02)
     s.add(fp.Springs(pairs, ks=80.0, kd=0.01))
@@ -434,6 +435,9 @@ def test_one_scene_from_two_threads_at_once_is_refused_not_corrupted():
         except RuntimeError as e:
             assert "in use by another call" in str(e)
             refused.append(e)
+        # Let the long call run: a loop that never gives up the GIL slows
+        # its per-step Python work (a 30 x 30 cloth took 70 s so).
+        time.sleep(1e-3)
     a.join()
     assert refused, "the concurrent calls were never refused"
     assert s.t == pytest.approx(1e-4 * (ran["a"] + ran["b"]), rel=1e-12)

@@ -66,6 +66,7 @@ def run(threads):
     return res.stdout.split()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs 2 CPUs for 2 threads")
 def test_one_and_two_threads_same_bits():
     one = run(1)
