@@ -1,4 +1,4 @@
-"""Scene files: the schema of the README and docs/design.md, its errors, and the scenes built from it."""
+"""Scene files: the schema of docs/cli.md and docs/design.md, its errors, and the scenes built from it."""
 
 import numpy as np
 import pytest

@@ -1,6 +1,6 @@
 """Scene files: TOML in, a checked description out, a :class:`Scene` built from it.
 
-The schema is in the README ("Scene files").  :func:`load` checks the
+The schema is in docs/cli.md ("Scene files").  :func:`load` checks the
 whole file before anything is built: every unknown key, wrong type or bad
 value is reported at once, each line naming the file, the key path
 (``particles#2.count`` is the key ``count`` of the second ``[[particles]]``
