@@ -91,3 +91,12 @@ def test_examples_end_on_their_t_end(name, tmp_path):
     assert got.t[:-1].tolist() == (np.arange(len(got.t) - 1) * every * dt).tolist()
     traj = load_scene(path, dt=dt, record_every=every).run()
     assert traj.t.tolist() == got.t.tolist()
+
+
+def test_adaptive_tracers_with_a_tiny_dt_still_run():
+    # dt only sets the recording grid of rk45; without record_every it plays
+    # no part, and a dt whose step count overflows must not be an error.
+    tr = fp.Tracers([[1.0, 0.0, 0.0]], field=_spin)
+    traj = tr.run(0.5, dt=1e-320, method="rk45")
+    assert traj.t.tolist() == [0.0, 0.5] and tr.t == 0.5
+    np.testing.assert_allclose(traj.x[-1, 0, :2], [np.cos(0.5), np.sin(0.5)], atol=1e-5)

@@ -183,7 +183,8 @@ class Tracers:
         if not (integ.adaptive and record_every is None):
             methods.step_count(t_end - st.t, dt, max_steps)  # ValueError when absurd
         targets = methods.record_times(st.t, t_end, dt, record_every)
-        t0, total = st.t, int(round((t_end - st.t) / dt))
+        t0 = st.t
+        total = None if integ.adaptive else int(round((t_end - st.t) / dt))  # checked above
         ts = [st.t]
         frames = [st.xs.T.copy()]
         steps = 0
