@@ -193,6 +193,7 @@ def dask_cluster(tmp_path_factory):
                 p.wait(timeout=20)
 
 
+@pytest.mark.slow
 def test_dask_cluster_outputs_equal_the_local_pool(scenes, tmp_path, dask_cluster):
     files = [scenes / n for n in ("a.toml", "b.toml", "boom.toml")]
     r = cli("batch", *files, "--out", tmp_path / "local", "--workers", 2)
@@ -209,6 +210,7 @@ def test_dask_cluster_outputs_equal_the_local_pool(scenes, tmp_path, dask_cluste
                 np.testing.assert_array_equal(x[key], y[key])
 
 
+@pytest.mark.slow
 def test_dask_workers_split_the_cores_and_share_the_cache(scenes, tmp_path, dask_cluster):
     jobs = jobs_for(scenes, tmp_path, ["a.toml", "b.toml"])
     results = batch.run_dask(jobs, dask_cluster)

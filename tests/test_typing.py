@@ -89,6 +89,7 @@ def test_step_keeps_its_signature_through_the_lock():
     assert sig.parameters["dt"].annotation in (float, "float")
 
 
+@pytest.mark.slow
 def test_a_type_checker_sees_the_api(tmp_path):
     """A user's script is checked against the annotations: a wrong argument
     type is reported, correct use is not."""
