@@ -57,26 +57,56 @@ def _R(A, b):
     return R
 
 
+def _first_exit(ok):
+    """The first ``y > 0`` at which ``ok(y)`` fails (a scan of [0, 10] in
+    steps of 1e-3, then bisection); 10 when it never fails there, 0 when it
+    fails below 1e-2."""
+    grid = np.arange(1, 10001) * 1e-3
+    lo = 0.0
+    for y in grid:
+        if not ok(y):
+            hi = y
+            break
+        lo = y
+    else:
+        return lo
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return round(float(lo), 9) if lo >= 1e-2 else 0.0
+
+
 def _rk_limits(A, b):
     R = _R(A, b)
 
     def first_exit(direction):
-        ok = lambda y: abs(R(direction * y)) <= 1 + 1e-12  # noqa: E731
-        grid = np.arange(1, 10001) * 1e-3
-        lo = 0.0
-        for y in grid:
-            if not ok(y):
-                hi = y
-                break
-            lo = y
-        else:
-            return lo
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-        return round(float(lo), 9) if lo >= 1e-2 else 0.0
+        return _first_exit(lambda y: abs(R(direction * y)) <= 1 + 1e-12)
 
     return first_exit(1j), first_exit(-1.0)
+
+
+def _composition_limits(drifts, kicks):
+    """``(y_I, y_R)`` of a drift-kick composition (``x += d_i h v``, then
+    ``v += k_i h a``, in turn; docs/numerics.md).  On ``x'' = -omega^2 x``,
+    in the variables ``(x, v / omega)`` and with ``y = omega h``, a drift is
+    ``[[1, d y], [0, 1]]`` and a kick ``[[1, 0], [-k y, 1]]``; their product
+    ``M`` has determinant 1, so the step is stable while ``|tr M| <= 2``.
+    Under pure damping ``v' = -c v`` (``y = c h``) each kick multiplies v by
+    ``1 - k y``: stable while ``|prod (1 - k_i y)| <= 1``."""
+
+    def trace(y):
+        m = np.eye(2)
+        for i, d in enumerate(drifts):
+            m = np.array([[1.0, d * y], [0.0, 1.0]]) @ m
+            if i < len(kicks):
+                m = np.array([[1.0, 0.0], [-kicks[i] * y, 1.0]]) @ m
+        return float(np.trace(m))
+
+    def damping(y):
+        return float(np.prod([1.0 - k * y for k in kicks]))
+
+    return (_first_exit(lambda y: abs(trace(y)) <= 2 + 1e-12),
+            _first_exit(lambda y: abs(damping(y)) <= 1 + 1e-12))
 
 
 def _imag_growth(A, b):
@@ -112,9 +142,17 @@ def _from_tableau(method, what):
 def limits(method):
     """``(y_I, y_R)``: the stability limits of the method object ``method``
     on the imaginary and negative real axes (``inf`` for no limit): its
-    ``stability_limits``, or computed from its Butcher tableau."""
+    ``stability_limits``, or computed from its drift-kick ``composition``
+    or its Butcher tableau."""
     if method.stability_limits is not None:
         return method.stability_limits
+    comp = method.composition
+    if comp is not None:
+        key = ("composition", tuple(comp[0]), tuple(comp[1]))
+        got = _LIMITS.get(key)
+        if got is None:
+            got = _LIMITS[key] = _composition_limits(*comp)
+        return got
     return _from_tableau(method, "limits")
 
 

@@ -167,3 +167,52 @@ def verlet_commit(xs, vs, x1, vh, a, h):
         for d in range(3):
             xs[d, i] = x1[d, i]
             vs[d, i] = vh[d, i] + half * a[d, i]
+
+
+@jit
+def error_norm_53(y0, y1, k, e5, e3, h, rtol, atol, est5, est3):
+    """The error norm of Hairer's DOP853 (as scipy's ``DOP853``), in float64:
+    with ``sc = atol + rtol max(|y0|, |y1|)``, ``s5 = sum((sum_j e5_j k_j /
+    sc)^2)`` and ``s3`` the same of ``e3``, the norm is
+    ``|h| s5 / sqrt((s5 + 0.01 s3) L)`` (0 when both sums are 0): the
+    fifth-order estimate, scaled down where the third-order one is much
+    larger (it is then a poor guide).
+
+    y0, y1 (L,); k (S, L); e5, e3 (S,) float64; ``est5``, ``est3``: float64
+    work arrays of at least ``min(L, BLOCK)`` values.  A non-finite norm
+    gives ``inf`` (the step is rejected)."""
+    n = y0.shape[0]
+    if n == 0:
+        return 0.0
+    s5 = 0.0
+    s3 = 0.0
+    # As error_norm: per block, the stage loop outside (vectorised), then the
+    # sums of squares in element order, serially (a fixed order).
+    for lo in range(0, n, BLOCK):
+        m = min(BLOCK, n - lo)
+        for i in range(m):
+            est5[i] = 0.0
+            est3[i] = 0.0
+        for j in range(k.shape[0]):
+            c5 = np.float64(e5[j])
+            c3 = np.float64(e3[j])
+            if c5 != 0 or c3 != 0:
+                kj = k[j, lo:lo + m]
+                for i in range(m):
+                    q = np.float64(kj[i])
+                    est5[i] += c5 * q
+                    est3[i] += c3 * q
+        a = y0[lo:lo + m]
+        b = y1[lo:lo + m]
+        for i in range(m):
+            sc = atol + rtol * max(abs(np.float64(a[i])), abs(np.float64(b[i])))
+            q5 = est5[i] / sc
+            q3 = est3[i] / sc
+            s5 += q5 * q5
+            s3 += q3 * q3
+    if s5 == 0 and s3 == 0:
+        return 0.0
+    r = abs(h) * s5 / ((s5 + 0.01 * s3) * n) ** 0.5
+    if not np.isfinite(r):
+        return np.inf
+    return r

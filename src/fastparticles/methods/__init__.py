@@ -18,11 +18,16 @@ from .registry import get, names, register
 from . import explicit as _explicit  # noqa: F401  (registers euler .. verlet)
 from . import adaptive as _adaptive  # noqa: F401  (registers rk45)
 from . import implicit as _implicit  # noqa: F401  (registers implicit_euler)
-from .adaptive import MAX_REJECT, DormandPrince
+from . import dop853 as _dop853  # noqa: F401  (registers dop853)
+from . import symplectic as _symplectic  # noqa: F401  (registers pefrl)
+from .adaptive import MAX_REJECT, AdaptiveRK, DormandPrince
+from .dop853 import DOP853
 from .explicit import ExplicitRK
 from .implicit import ImplicitEuler
+from .symplectic import PEFRL
 
-__all__ = ["Method", "ExplicitRK", "DormandPrince", "ImplicitEuler", "ParticleSystem", "Guard",
+__all__ = ["Method", "ExplicitRK", "AdaptiveRK", "DormandPrince", "DOP853", "PEFRL",
+           "ImplicitEuler", "ParticleSystem", "Guard",
            "register", "get", "names", "record_times", "step_count", "CHECK_EVERY", "GROWTH",
            "MAX_STEPS", "MAX_REJECT"]
 

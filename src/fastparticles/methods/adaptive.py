@@ -1,4 +1,11 @@
-"""Adaptive Dormand-Prince 5(4) with error control and contact events."""
+"""The adaptive Runge-Kutta driver (error control, landing on target times,
+contact events) and Dormand-Prince 5(4), ``rk45``.
+
+:class:`AdaptiveRK` is the one driver: an embedded pair is its tableau (with
+the first-same-as-last row: the last stage is the derivative at the step's
+end), its error norm (:meth:`AdaptiveRK.error_norm`) and the order of its
+error estimate (the controller's exponent).  ``rk45`` here and ``dop853``
+(``methods.dop853``) are two such tableaux."""
 
 import math
 
@@ -11,7 +18,7 @@ from .base import MAX_STEPS, Stages, flat
 from .explicit import ExplicitRK
 from .registry import register
 
-__all__ = ["DormandPrince", "MAX_REJECT"]
+__all__ = ["AdaptiveRK", "DormandPrince", "MAX_REJECT"]
 
 #: Consecutive rejected steps after which the adaptive method gives up
 #: (InstabilityError, the state at the last accepted step).  Each rejection
@@ -27,17 +34,18 @@ class _Run:
         self.m, self.system, self.state = method, system, state
         self.t_end, self.rtol, self.atol = t_end, rtol, atol
         self.A, _, _ = method.tableau(system.dtype)
-        self.E = method.error_weights(system.dtype)
-        self.w = Stages(system, state, method.name, 7)
+        self.s = s = len(method.c)  # stages, the last one at the step's end
+        self.w = Stages(system, state, method.name, s)
         self.y1 = state.work(method.name + ".y1", self.w.y.shape)
         self.y1f = flat(self.y1)
         self.combine = krk.combine.pick(system.n)
-        self.est = state.work("rk45.est", (min(self.w.y0f.shape[0], krk.BLOCK),), np.float64)
+        self.est = state.work(method.name + ".est",
+                              method.est_shape(min(self.w.y0f.shape[0], krk.BLOCK)), np.float64)
         # Contact events (kernels.rk.contact_cut / contact_apply): the planes
         # as the system gives them, when it has any.
         self.contacts = system.contacts() if system.alters_state else None
         if self.contacts is not None:
-            self.cbuf = state.work("rk45.contact", (8,))
+            self.cbuf = state.work(method.name + ".contact", (8,))
         self.accepted = self.rejected = self.nfev = 0
         self.t = state.t
 
@@ -55,19 +63,20 @@ class _Run:
         self.m._check_derivative(sys, w, self.t, self.accepted)
 
     def stages(self, h):
-        """Stages 2..7 of a step of ``h`` from ``y0``; its error norm."""
-        w, c = self.w, self.m.c
+        """Stages 2..s of a step of ``h`` from ``y0`` (the last one is the
+        derivative at ``y1``); its error norm."""
+        w, c, last = self.w, self.m.c, self.s - 1
         hh = self.system.dtype.type(h)
-        for i in range(1, 7):
-            self.combine(w.y0f, hh, w.kf, self.A[i], i, self.y1f if i == 6 else w.yf)
-            self.system.rhs(self.t + c[i] * h, self.y1 if i == 6 else w.y, w.k[i])
-        self.nfev += 6
-        return krk.error_norm(w.y0f, self.y1f, w.kf, self.E, h, self.rtol, self.atol, self.est)
+        for i in range(1, self.s):
+            self.combine(w.y0f, hh, w.kf, self.A[i], i, self.y1f if i == last else w.yf)
+            self.system.rhs(self.t + c[i] * h, self.y1 if i == last else w.y, w.k[i])
+        self.nfev += last
+        return self.m.error_norm(w.y0f, self.y1f, w.kf, h, self.rtol, self.atol, self.est)
 
     def contact_cut(self, h):
         p, w = self.contacts, self.w
-        return krk.contact_cut(w.y0, self.y1, w.k[0, 3:], w.k[6, 3:], p.inv_mass, p.planes,
-                               h, self.rtol, self.atol)
+        return krk.contact_cut(w.y0, self.y1, w.k[0, 3:], w.k[self.s - 1, 3:], p.inv_mass,
+                               p.planes, h, self.rtol, self.atol)
 
     def attempt(self, h, last):
         """Steps from ``t`` tried until one is accepted.  Returns ``(h, last,
@@ -86,7 +95,7 @@ class _Run:
                 why = (f"step size {h:.3g} s underflowed" if not h >= min_h else
                        f"{tries} steps in a row were rejected (MAX_REJECT), the last "
                        f"of {h:.3g} s")
-                raise self.fail(f"rk45: {why} at t = {self.t!r} s (rtol={self.rtol}, "
+                raise self.fail(f"{m.name}: {why} at t = {self.t!r} s (rtol={self.rtol}, "
                                 f"atol={self.atol}); the state is left at the last accepted "
                                 "step (a non-finite or exploding derivative is the usual "
                                 "cause). ")
@@ -112,7 +121,7 @@ class _Run:
                 continue
             self.rejected += 1
             failed = True
-            fac = m.SAFETY * err ** -0.2 if np.isfinite(err) else m.FAC_MIN
+            fac = m.SAFETY * err ** m.exponent if np.isfinite(err) else m.FAC_MIN
             h = h * max(m.FAC_MIN, min(1.0, fac))
             last = False
         if cut:
@@ -127,7 +136,7 @@ class _Run:
         if err == 0:
             fac = m.FAC_MAX
         else:
-            fac = min(m.FAC_MAX, max(m.FAC_MIN, m.SAFETY * err ** -0.2))
+            fac = min(m.FAC_MAX, max(m.FAC_MIN, m.SAFETY * err ** m.exponent))
         if failed:
             fac = min(1.0, fac)
         h_next = (h_ok if cut else h) * fac
@@ -151,7 +160,7 @@ class _Run:
             self.restart()
         else:
             w.y0[...] = self.y1
-            w.k[0] = w.k[6]
+            w.k[0] = w.k[self.s - 1]
 
     def one_step(self, h):
         """One accepted step from ``t`` proposed at ``h``; returns the next."""
@@ -167,58 +176,60 @@ class _Run:
         return h_next
 
 
-@register
-class DormandPrince(ExplicitRK):
-    """Adaptive Dormand-Prince 5(4) (the tableau of scipy's ``RK45``).
+class AdaptiveRK(ExplicitRK):
+    """An embedded explicit Runge-Kutta pair with error control: the driver
+    of every adaptive method.
 
-    Error control as in docs/numerics.md: ``err = RMS(h sum (b5 - b4)_i k_i
-    / (atol + rtol max(|y0|, |y1|)))``; accept when ``err <= 1``; the next
-    step is ``h min(10, max(0.2, 0.9 err^(-1/5)))``, with no growth right
+    A subclass gives its tableau ``A``, ``b``, ``c`` (``s`` stages, the last
+    row of ``A`` equal to ``b`` and ``c[-1] = 1``, so that the last stage is
+    the derivative at the step's end, the next step's first: first same as
+    last), the order of its error estimate ``error_order`` (the controller's
+    exponent is ``-1 / (error_order + 1)``), and its error norm
+    (:meth:`error_norm`, with :meth:`est_shape`).
+
+    The controller (docs/numerics.md): accept when ``err <= 1``; the next
+    step is ``h min(10, max(0.2, 0.9 err^exponent))``, with no growth right
     after a rejection; rejected steps are retried smaller.  The first step
     comes from Hairer's starting-step heuristic; the step in use is
-    ``state.h``, so it survives between calls and in checkpoints.  First
-    same as last: the last stage of an accepted step is the next step's
-    first, except after a collision changed the state.  Steps are cut to
-    land exactly on each target time, and with collision planes to land on
-    each contact event within the tolerance (``advance_to``), so that a
-    bounce or a friction stop happens at its time whatever the step size;
-    the resting test of a contact is ``kernels.rk.contact_apply``'s,
-    independent of the step.  Every call ends: non-finite derivatives,
-    vanishing steps, ``MAX_REJECT`` rejections in a row and ``max_steps``
-    accepted steps raise :class:`InstabilityError` with the state at the
-    last accepted step.
+    ``state.h``, so it survives between calls and in checkpoints.  The last
+    stage of an accepted step is the next step's first, except after a
+    collision changed the state.  Steps are cut to land exactly on each
+    target time, and with collision planes to land on each contact event
+    within the tolerance (``advance_to``), so that a bounce or a friction
+    stop happens at its time whatever the step size; the resting test of a
+    contact is ``kernels.rk.contact_apply``'s, independent of the step.
+    Every call ends: non-finite derivatives, vanishing steps, ``MAX_REJECT``
+    rejections in a row and ``max_steps`` accepted steps raise
+    :class:`InstabilityError` with the state at the last accepted step.
     """
 
-    name = "rk45"
-    order = 5
     adaptive = True
     SAFETY = 0.9
     FAC_MIN = 0.2
     FAC_MAX = 10.0
     #: Retries of one step cut to a contact event (``advance_to``).
     MAX_CUTS = 10
-    c = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
-    A = ((),
-         (1 / 5,),
-         (3 / 40, 9 / 40),
-         (44 / 45, -56 / 15, 32 / 9),
-         (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
-         (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
-         (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84))
-    b = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
-    b4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
-    E = tuple(x - y for x, y in zip(b, b4))
+    #: The order of the error estimate: the local error it measures is
+    #: O(h^(error_order + 1)).
+    error_order = 4
 
-    def __init__(self):
-        super().__init__()
-        self._E = np.array(self.E, np.float64)
+    @property
+    def exponent(self):
+        """The controller's exponent, ``-1 / (error_order + 1)``."""
+        return -1 / (self.error_order + 1)
 
-    def error_weights(self, dtype):
-        """``b5 - b4`` as float64 (the error norm is taken in float64)."""
-        return self._E
+    def est_shape(self, m):
+        """Shape of the float64 work array of the error norm, for blocks of
+        ``m`` values."""
+        return (m,)
+
+    def error_norm(self, y0, y1, k, h, rtol, atol, est):  # pragma: no cover - abstract
+        """The error norm of a step of ``h`` [s] from ``y0`` to ``y1`` (flat)
+        with stage derivatives ``k`` (s, L); accepted when ``<= 1``."""
+        raise NotImplementedError
 
     def step(self, system, state, t, dt):
-        """One fixed step of the fifth-order solution (no error control)."""
+        """One fixed step of the higher-order solution (no error control)."""
         super().step(system, state, t, dt)
 
     def advance(self, system, state, dt, n, rtol=1e-6, atol=1e-9, check_every=CHECK_EVERY,
@@ -272,7 +283,7 @@ class DormandPrince(ExplicitRK):
         while run.t < t_end:
             if run.accepted >= max_steps:
                 raise run.fail(
-                    f"rk45: {run.accepted} accepted steps (max_steps={max_steps}) did not "
+                    f"{self.name}: {run.accepted} accepted steps (max_steps={max_steps}) did not "
                     f"reach t_end = {t_end!r} s; the state is left at the last accepted step, "
                     f"t = {run.t!r} s, step {h:.3g} s. Raise max_steps, or loosen "
                     f"rtol={rtol} / atol={atol}. ")
@@ -295,7 +306,7 @@ class DormandPrince(ExplicitRK):
             return
         i = int(np.argmin(np.isfinite(w.k[0]).all(axis=0)))
         raise InstabilityError(
-            f"rk45: the derivative is non-finite (NaN or inf) at t = {t!r} s (particle {i}): "
+            f"{self.name}: the derivative is non-finite (NaN or inf) at t = {t!r} s (particle {i}): "
             "a force field or flow field returns NaN or inf there; the state is left at "
             "the last accepted step. " + system.explain(self, None),
             step=accepted, good_step=accepted, t=t, particle=i)
@@ -319,5 +330,38 @@ class DormandPrince(ExplicitRK):
         if d1 <= 1e-15 and d2 <= 1e-15:
             h1 = max(1e-6, h0 * 1e-3)
         else:
-            h1 = (0.01 / max(d1, d2)) ** (1 / 5)
+            h1 = (0.01 / max(d1, d2)) ** (1 / (self.error_order + 1))
         return min(100 * h0, h1, span)
+
+
+@register
+class DormandPrince(AdaptiveRK):
+    """Adaptive Dormand-Prince 5(4) (the tableau of scipy's ``RK45``).
+
+    Error norm as in docs/numerics.md: ``err = RMS(h sum (b5 - b4)_i k_i
+    / (atol + rtol max(|y0|, |y1|)))``; the controller's exponent is
+    ``-1/5`` (:class:`AdaptiveRK` for the rest).
+    """
+
+    name = "rk45"
+    order = 5
+    error_order = 4
+    c = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+    A = ((),
+         (1 / 5,),
+         (3 / 40, 9 / 40),
+         (44 / 45, -56 / 15, 32 / 9),
+         (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+         (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+         (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84))
+    b = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
+    b4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
+    E = tuple(x - y for x, y in zip(b, b4))
+
+    def __init__(self):
+        super().__init__()
+        self._E = np.array(self.E, np.float64)
+
+    def error_norm(self, y0, y1, k, h, rtol, atol, est):
+        """Hairer's RMS norm of ``h sum (b5 - b4)_i k_i`` (``kernels.rk.error_norm``)."""
+        return krk.error_norm(y0, y1, k, self._E, h, rtol, atol, est)

@@ -142,6 +142,10 @@ class Method:
         come from its Butcher tableau (``butcher``).
     butcher : tuple or None
         ``(A, b)`` of an explicit Runge-Kutta method, else None.
+    composition : tuple or None
+        ``(drifts, kicks)`` of a drift-kick splitting method (``x += d_i h v``
+        then ``v += k_i h a``, in turn, one more drift than kicks): its
+        limits are computed from it (``stability``); else None.
     """
 
     name = ""
@@ -152,6 +156,7 @@ class Method:
     contact_drift = 0.5
     stability_limits = None
     butcher = None
+    composition = None
 
     def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError

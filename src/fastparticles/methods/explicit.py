@@ -26,6 +26,9 @@ class ExplicitRK(Method):
         # Built once for both dtypes: registry instances are shared by every
         # scene and thread, so nothing here changes after construction.
         self._tab = {np.dtype(d): self._build(np.dtype(d)) for d in (np.float64, np.float32)}
+        # Stages after the last non-zero weight (an embedded pair's derivative
+        # at the step's end) play no part in a fixed step: not evaluated.
+        self._used = max((i + 1 for i, x in enumerate(self.b) if x != 0), default=0)
 
     @property
     def butcher(self):
@@ -46,8 +49,8 @@ class ExplicitRK(Method):
 
     def step(self, system, state, t, dt):
         A, b, c = self.tableau(system.dtype)
-        s = b.shape[0]
-        w = Stages(system, state, self.name, s)
+        w = Stages(system, state, self.name, b.shape[0])
+        s = self._used
         h = system.dtype.type(dt)
         combine = krk.combine.pick(system.n)
         system.pack(state, w.y0)
