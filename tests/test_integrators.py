@@ -80,6 +80,60 @@ def test_order_spring_pair(method, order):
     assert abs(p - order) < 0.3, (method, p, errs)
 
 
+def fixed_steps_error(s, method, dt, t_end, exact):
+    """The largest error against ``exact(t)`` over ``round(t_end / dt)``
+    fixed steps of ``method`` (an adaptive method's higher-order solution
+    without error control), taken as the fixed-step driver takes them.  The
+    largest over the run, not at one time: at one time the leading error term
+    of an oscillation may happen to be near a zero."""
+    m = methods.get(method)
+    system, st = methods.ParticleSystem(s.plan(), state_of(s).f), state_of(s)
+    err = 0.0
+    for i in range(int(round(t_end / dt))):
+        m._generic_step(system, st, i * dt, dt)
+        st.t = (i + 1) * dt
+        err = max(err, np.abs(s.x - exact(st.t)).max())
+    return err
+
+
+@pytest.mark.parametrize("method,order,dts", [
+    ("dop853", 8, [0.25, 0.2, 0.16, 0.125]),
+    ("pefrl", 4, [0.1, 0.05, 0.025, 0.0125]),
+    ("rk45", 5, [0.0625, 0.05, 0.04, 0.03125]),
+])
+def test_order_high_order_fixed_steps(method, order, dts):
+    # the undamped spring pair (ks = 3, not the default) over t = 4: the
+    # global error against the step
+    errs = [fixed_steps_error(pair_scene(ks=3.0), method, dt, 4.0,
+                              lambda t: pair_exact(t, ks=3.0)) for dt in dts]
+    p = measured_order(dts, errs)
+    assert abs(p - order) < 0.2, (method, p, errs)
+
+
+def test_order_pefrl_spring_pair_through_run():
+    dts = [0.1, 0.05, 0.025, 0.0125]
+    errs = []
+    for dt in dts:
+        s = pair_scene(ks=5.0, stretch=0.3)
+        s.run(3.0, dt=dt, method="pefrl")
+        errs.append(np.abs(s.x - pair_exact(3.0, ks=5.0, stretch=0.3)).max())
+    p = measured_order(dts, errs)
+    assert abs(p - 4) < 0.2, (p, errs)
+
+
+def test_order_dop853_adaptive_error_against_steps():
+    # tight tolerances: the global error falls as steps^-8 (loosely: the
+    # controller's steps are not uniform)
+    errs, steps = [], []
+    for rtol in [1e-6, 1e-8, 1e-10, 1e-12]:
+        s = pair_scene(ks=2.0)
+        tr = s.run(20.0, method="dop853", rtol=rtol, atol=rtol * 1e-2)
+        errs.append(np.abs(s.x - pair_exact(20.0, ks=2.0)).max())
+        steps.append(tr.steps)
+    p = -measured_order(steps, errs)
+    assert abs(p - 8) < 0.6, (p, steps, errs)
+
+
 # -- stability limits ------------------------------------------------------------
 def anchored_oscillator(omega, amp=1e-7):
     """A unit mass on a spring to a pinned anchor: omega^2 = ks / m."""
@@ -91,7 +145,7 @@ def anchored_oscillator(omega, amp=1e-7):
 
 
 @pytest.mark.parametrize("method,limit", [("symplectic_euler", 2.0), ("verlet", 2.0),
-                                          ("rk4", 2 * np.sqrt(2))])
+                                          ("rk4", 2 * np.sqrt(2)), ("pefrl", 2.9894495)])
 def test_stability_limit(method, limit):
     amp, omega = 1e-7, 3.0
     below = anchored_oscillator(omega, amp)
@@ -234,7 +288,7 @@ def test_float32_scene_stays_float32():
     s.add_particles(np.zeros((3, 3)), v=np.ones((3, 3)))
     s.add(fp.Gravity(G))
     s.add(fp.Springs([[0, 1], [1, 2]], ks=10.0, kd=0.1, rest=0.5))
-    for m in ["midpoint", "rk4", "verlet", "rk45", "implicit_euler"]:
+    for m in ["midpoint", "rk4", "verlet", "rk45", "implicit_euler", "dop853", "pefrl"]:
         s.step(1e-3, n=2, method=m)
         assert s.x.dtype == np.float32 and np.all(np.isfinite(s.x))
 
@@ -242,12 +296,13 @@ def test_float32_scene_stays_float32():
 # -- registry and inputs ---------------------------------------------------------
 def test_registry_has_every_method():
     assert fp.methods() == ["euler", "symplectic_euler", "midpoint", "rk4", "verlet", "rk45",
-                            "implicit_euler"]
+                            "implicit_euler", "dop853", "pefrl"]
     with pytest.raises(ValueError, match="rk45.*implicit_euler|implicit_euler"):
         fp.Scene().step(0.1, method="rk3")
 
 
-@pytest.mark.parametrize("method", ["midpoint", "rk4", "verlet", "rk45", "implicit_euler"])
+@pytest.mark.parametrize("method", ["midpoint", "rk4", "verlet", "rk45", "implicit_euler",
+                                    "dop853", "pefrl"])
 def test_planes_and_pins_after_every_method(method):
     s = fp.Scene()
     s.add_particles([[0.0, 0.0, 0.05], [1.0, 0.0, 0.5], [1.0, 0.0, 0.6]])
@@ -267,4 +322,6 @@ def test_bad_tolerances_rejected_before_any_change(kw):
     x = s.x.copy()
     with pytest.raises(ValueError, match="tol"):
         s.run(1.0, method="rk45", **kw)
+    with pytest.raises(ValueError, match="tol"):
+        s.run(1.0, method="dop853", **kw)
     assert np.array_equal(s.x, x) and s.t == 0.0
