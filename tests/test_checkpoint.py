@@ -45,7 +45,7 @@ def free_scene():
 
 
 def run_kwargs(method):
-    return {"rtol": 1e-6, "atol": 1e-9} if method == "rk45" else {"dt": 2e-3}
+    return {"rtol": 1e-6, "atol": 1e-9} if fp.methods.get(method).adaptive else {"dt": 2e-3}
 
 
 @pytest.mark.parametrize("make", [rich_scene, free_scene], ids=["coupled", "independent"])

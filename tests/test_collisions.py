@@ -121,7 +121,7 @@ def test_closed_box_holds_particles(method, rng):
     # rk45 locates every impact within its tolerance, so its one step size
     # must fit the scene's closest pair of impacts: fewer particles keep the
     # test short (2000 took minutes).
-    n = 200 if method == "rk45" else 2000
+    n = 200 if fp.methods.get(method).adaptive else 2000
     s = fp.Scene()
     s.add_particles(rng.uniform(-0.9, 0.9, (n, 3)), v=rng.normal(scale=20.0, size=(n, 3)))
     s.add(fp.Gravity())

@@ -11,7 +11,7 @@ import fastparticles as fp
 from fastparticles import methods
 from fastparticles.scene import state_of
 
-FIXED = [m for m in fp.methods() if m != "rk45"]
+FIXED = [m for m in fp.methods() if not methods.get(m).adaptive]
 
 
 def spring_pair(ks=1e4, stretch=0.1, m=1.0):
@@ -52,7 +52,7 @@ def test_nonfinite_detected_and_state_is_last_check(method):
     with pytest.raises(fp.InstabilityError, match="non-finite|underflowed") as e:
         s.step(0.01, n=1000, method=method, check_every=10)
     good = e.value.good_step
-    if method != "rk45":
+    if not methods.get(method).adaptive:
         assert good == 50 and e.value.step == 60
         ref = make()
         ref.step(0.01, n=good, method=method, check_every=0)
