@@ -149,6 +149,44 @@ def test_bounce_at_its_time():
     assert s.v[0, 2] == pytest.approx(u - g * tau, abs=1e-7)
 
 
+def test_bounces_at_their_times_with_long_frames():
+    # frames (0.7 s) far longer than a bounce: the steps must not grow past
+    # the contacts (test_contacts_adaptive's closed form, for rk45 there)
+    from test_contacts_adaptive import _ball, bounce_closed_form, bounce_times
+
+    H, e, rtol = 1.1, 0.75, 1e-7
+    s = _ball(H, e)
+    tr = s.run(2.8, dt=0.7, method="dop853", record_every=1, record_v=True, rtol=rtol,
+               atol=1e-10)
+    v0 = math.sqrt(2 * 9.81 * H)
+    tb = bounce_times(H, e, 40)
+    seen = set()
+    for t, x, v in zip(tr.t, tr.x[:, 0], tr.v[:, 0]):
+        z, vz, k = bounce_closed_form(t, H, e)
+        assert abs(x[2] - z) <= 200 * rtol * H, (t, x[2], z)
+        assert abs(v[2] - vz) <= 20 * rtol * v0 * (k + 1), (t, v[2], vz)
+        if k:
+            t_bounce = t - (math.sqrt(v[2] ** 2 + 2 * 9.81 * x[2]) - v[2]) / 9.81
+            assert abs(t_bounce - tb[k - 1]) <= 100 * rtol * (k + 1)
+            seen.add(k)
+    assert len(seen) >= 3
+
+
+def test_friction_stops_at_the_closed_form_distance():
+    g, mu, u0 = 9.81, 0.45, np.array([-1.7, 2.1, 0.0])
+    speed = np.linalg.norm(u0)
+    d_stop, t_stop = speed ** 2 / (2 * mu * g), speed / (mu * g)
+    s = fp.Scene()
+    x0 = np.array([0.1, -0.3, 0.0])
+    s.add_particles([x0], v=[u0], mass=1.5)
+    s.add(fp.Gravity((0.0, 0.0, -g)))
+    s.add(fp.Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), restitution=0.4, friction=mu))
+    s.run(1.5, dt=0.5, method="dop853", record_every=1, rtol=1e-8, atol=1e-10)
+    assert t_stop < 1.5
+    assert abs(np.linalg.norm(s.x[0] - x0) - d_stop) <= 50 * 1e-8 * d_stop
+    assert np.all(s.v[0] == 0.0)
+
+
 def test_rests_on_the_ground_and_pins_hold():
     s = fp.Scene()
     s.add_particles([[0.0, 0.0, 0.05], [1.0, 0.0, 0.5], [1.0, 0.0, 0.6]])

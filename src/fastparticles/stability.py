@@ -22,8 +22,12 @@ estimate comes from the damping of the stiffest mode (``c / omega^2`` for
 Euler, ``(4 c / omega^4)^(1/3)`` for midpoint, small-damping expansions of
 ``|R(h lambda)| < 1``), and is 0 when the springs are undamped.
 ``implicit_euler`` has no limit.  For ``rk45`` the value is the limit of its
-fifth-order step (Dormand-Prince: ``y_I ~ 1.0``, ``y_R ~ 3.31``); its
-controller chooses its own steps, so no warning is given for it.
+fifth-order step (Dormand-Prince: ``y_I ~ 1.0``, ``y_R ~ 3.31``), for
+``dop853`` of its eighth-order step (``y_I ~ 5.96``, ``y_R ~ 6.39``); their
+controllers choose their own steps, so no warning is given for them.
+A drift-kick composition (``pefrl``) declares its ``composition`` and its
+limits are computed from it (``_composition_limits``: ``y_I ~ 2.99``,
+``y_R ~ 2.34`` for PEFRL).
 
 Force fields are not part of the estimate (their stiffness is unknown).
 Each method object carries its limits (``stability_limits``) or its Butcher
