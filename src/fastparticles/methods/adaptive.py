@@ -306,8 +306,8 @@ class AdaptiveRK(ExplicitRK):
             return
         i = int(np.argmin(np.isfinite(w.k[0]).all(axis=0)))
         raise InstabilityError(
-            f"{self.name}: the derivative is non-finite (NaN or inf) at t = {t!r} s (particle {i}): "
-            "a force field or flow field returns NaN or inf there; the state is left at "
+            f"{self.name}: the derivative is non-finite (NaN or inf) at t = {t!r} s "
+            f"(particle {i}): a force field or flow field returns NaN or inf there; the state is left at "
             "the last accepted step. " + system.explain(self, None),
             step=accepted, good_step=accepted, t=t, particle=i)
 

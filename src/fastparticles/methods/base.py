@@ -156,7 +156,7 @@ class Method:
     contact_drift = 0.5
     stability_limits = None
     butcher = None
-    composition = None
+    composition: tuple | None = None
 
     def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError

@@ -35,7 +35,7 @@ C = (0.0,
 
 #: The non-zero entries of A, row by row (row i: {j: a_ij}); row 12 is
 #: the eighth-order weights b (the step's end).
-A_ROWS = (
+A_ROWS: tuple[dict[int, float], ...] = (
     {},
     # row 1
     {0: 5.26001519587677318785587544488e-2},

@@ -18,9 +18,9 @@ class ExplicitRK(Method):
     One derivative evaluation per stage; ``y1 = y0 + h sum_i b_i k_i``.
     Its stability limits come from the tableau (``stability``)."""
 
-    A = ()
-    b = ()
-    c = ()
+    A: tuple = ()
+    b: tuple = ()
+    c: tuple = ()
 
     def __init__(self):
         # Built once for both dtypes: registry instances are shared by every
