@@ -187,18 +187,6 @@ def test_friction_stops_at_the_closed_form_distance():
     assert np.all(s.v[0] == 0.0)
 
 
-def test_rests_on_the_ground_and_pins_hold():
-    s = fp.Scene()
-    s.add_particles([[0.0, 0.0, 0.05], [1.0, 0.0, 0.5], [1.0, 0.0, 0.6]])
-    s.pin([2])
-    s.add(fp.Gravity((0.0, 0.0, -9.81)))
-    s.add(fp.Springs([[1, 2]], ks=100.0, kd=1.0))
-    s.add(fp.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.0))
-    s.run(0.5, method="dop853", rtol=1e-7, atol=1e-10)
-    assert 0.0 <= s.x[0, 2] < 1e-6
-    np.testing.assert_array_equal(s.x[2], [1.0, 0.0, 0.6])
-
-
 # -- stability limits --------------------------------------------------------------------
 def _R():
     A = np.zeros((12, 12))

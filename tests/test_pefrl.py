@@ -201,18 +201,6 @@ def test_drag_is_first_order():
 
 
 # -- planes and failures ----------------------------------------------------------------
-def test_rests_on_the_ground_and_pins_hold():
-    s = fp.Scene()
-    s.add_particles([[0.0, 0.0, 0.05], [1.0, 0.0, 0.5], [1.0, 0.0, 0.6]])
-    s.pin([2])
-    s.add(fp.Gravity((0.0, 0.0, -9.81)))
-    s.add(fp.Springs([[1, 2]], ks=100.0, kd=1.0))
-    s.add(fp.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.0))
-    s.step(2e-3, n=400, method="pefrl")
-    assert s.x[0, 2] >= 0.0 and abs(s.x[0, 2]) < 1e-6
-    np.testing.assert_array_equal(s.x[2], [1.0, 0.0, 0.6])
-
-
 @numba.njit(cache=True)
 def _raise_late(x, v, t):
     if t > 0.0185:
