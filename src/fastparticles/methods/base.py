@@ -155,6 +155,10 @@ class Method:
         come from its Butcher tableau (``butcher``).
     butcher : tuple or None
         ``(A, b)`` of an explicit Runge-Kutta method, else None.
+    composition : tuple or None
+        ``(drifts, kicks)`` of a drift-kick splitting method (``x += d_i h v``
+        then ``v += k_i h a``, in turn, one more drift than kicks): its
+        limits are computed from it (``stability``); else None.
     """
 
     name = ""
@@ -165,6 +169,7 @@ class Method:
     contact_drift = 0.5
     stability_limits = None
     butcher = None
+    composition: tuple | None = None
 
     def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError
