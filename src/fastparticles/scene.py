@@ -96,8 +96,9 @@ class Scene(Stepping):
         m, inv = _checks.masses(mass, "mass", k, dt)
         model, n0 = self._model, self._model.n
         self._state.grow(pos, vel)
-        model.mass = np.concatenate([model.mass, m])
-        model.inv_mass = np.concatenate([model.inv_mass, inv])
+        # The first particles need no copy (a concatenation would hold both).
+        model.mass = np.concatenate([model.mass, m]) if n0 else m
+        model.inv_mass = np.concatenate([model.inv_mass, inv]) if n0 else inv
         model.pinned = np.concatenate([model.pinned, np.zeros(k, bool)])
         self._changed()
         return np.arange(n0, n0 + k, dtype=np.int64)

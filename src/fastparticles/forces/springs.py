@@ -68,10 +68,11 @@ class Springs(Record):
         (``rest=None``: the lengths at ``xs`` now); ValueError when a pair
         names a particle the scene does not have."""
         pairs = self.pairs
-        _checks.pairs(pairs, "Springs.pairs", n, shape_desc="(n_springs, 2)")
+        if pairs.size and pairs.max() >= n:  # the rest was checked when made
+            _checks.pairs(pairs, "Springs.pairs", n, shape_desc="(n_springs, 2)")
         if self.rest is None:
-            x64 = xs.astype(np.float64)
-            rest = np.linalg.norm(x64[:, pairs[:, 0]] - x64[:, pairs[:, 1]], axis=0)
+            rest = np.empty(pairs.shape[0])
+            kf.spring_lengths(xs, pairs, rest)  # no (3, M) temporaries
         else:
             rest = self.rest
         return (pairs, self.ks, self.kd, rest)
@@ -84,40 +85,69 @@ class Springs(Record):
 
 
 class SpringSet:
-    """All spring sets of a scene, concatenated, with the CSR incidence."""
+    """All spring sets of a scene, concatenated, with the CSR incidence.
+
+    Built in O(M) (a counting sort, ``kernels.forces.spring_incidence``)
+    with no temporary larger than one per-spring array.  Kept: ``a``, ``b``
+    (int32 below 2**31 particles), ``ks``, ``kd``, ``rest`` (M,), ``ptr``
+    (N+1,) and per incidence ``inc`` (``s`` at end a, ``~s`` at end b),
+    ``other``, ``rest_inc``, ``cls``; ``spring``, ``sign`` (the staged and
+    implicit paths) and ``fs`` are made on first use.
+    """
 
     def __init__(self, model, dtype):
         sets = model.springs
-        pairs = np.concatenate([p for p, *_ in sets])
-        self.count = pairs.shape[0]
+        n = model.n
+        self.count = m = sum(p.shape[0] for p, *_ in sets)
         self.sets = len(sets)
-        self.a = np.ascontiguousarray(pairs[:, 0])
-        self.b = np.ascontiguousarray(pairs[:, 1])
-        self.ks = np.concatenate([s[1] for s in sets]).astype(dtype)
-        self.kd = np.concatenate([s[2] for s in sets]).astype(dtype)
-        self.rest = np.concatenate([s[3] for s in sets]).astype(dtype)
-        # CSR incidence: for particle i, entries ptr[i]:ptr[i+1] list its
-        # springs in spring order, sign +1 at end a and -1 at end b.
-        ends = np.concatenate([self.a, self.b])
-        springs = np.concatenate([np.arange(self.count)] * 2)
-        signs = np.concatenate([np.ones(self.count), -np.ones(self.count)]).astype(dtype)
-        order = np.lexsort((springs, ends))
-        self.spring = np.ascontiguousarray(springs[order])
-        self.sign = np.ascontiguousarray(signs[order])
-        self.ptr = np.zeros(model.n + 1, np.int64)
-        np.cumsum(np.bincount(ends, minlength=model.n), out=self.ptr[1:])
+        idx = np.int32 if max(n, 2 * m) < 2**31 else np.int64
+        self.a = np.empty(m, idx)
+        self.b = np.empty(m, idx)
+        self.ks = np.empty(m, dtype)
+        self.kd = np.empty(m, dtype)
+        self.rest = np.empty(m, dtype)
+        lo = 0
+        for p, ks, kd, rest in sets:  # filled in place: no concatenated copies
+            hi = lo + p.shape[0]
+            self.a[lo:hi] = p[:, 0]
+            self.b[lo:hi] = p[:, 1]
+            self.ks[lo:hi] = ks
+            self.kd[lo:hi] = kd
+            self.rest[lo:hi] = rest
+            lo = hi
+        self.ptr = np.zeros(n + 1, np.int64)
+        deg = np.bincount(self.a, minlength=n)
+        deg += np.bincount(self.b, minlength=n)
+        np.cumsum(deg, out=self.ptr[1:])
+        del deg
         self._dtype = dtype
-        self._fs = None
+        self._fs = self._spring = self._sign = None
         # For the one-pass kernel (forces.derivative_springs): per incidence
         # the other end, the rest length and an index into small (ks, kd)
         # tables, so a step streams 13 bytes per incidence (float64) and
         # writes no per-spring array.
-        idx = np.int32 if model.n < 2**31 else np.int64
-        other = np.concatenate([self.b, self.a])[order]
-        self.other = np.ascontiguousarray(other.astype(idx))
-        self.rest_inc = np.ascontiguousarray(self.rest[self.spring])
         self.ks_t, self.kd_t, cls = self._tables(sets, dtype)
-        self.cls = np.ascontiguousarray(cls[self.spring])
+        self.inc = np.empty(2 * m, idx)
+        self.other = np.empty(2 * m, idx)
+        self.rest_inc = np.empty(2 * m, dtype)
+        self.cls = np.empty(2 * m, cls.dtype)
+        kf.spring_incidence(self.a, self.b, self.ptr, self.rest, cls, self.inc, self.other,
+                            self.rest_inc, self.cls)
+
+    @property
+    def spring(self):
+        """Per incidence its spring, int (2M,) (CSR order)."""
+        if self._spring is None:
+            inc = self.inc
+            self._spring = np.where(inc >= 0, inc, ~inc)
+        return self._spring
+
+    @property
+    def sign(self):
+        """Per incidence +1 at end a, -1 at end b, (2M,) in the dtype."""
+        if self._sign is None:
+            self._sign = np.where(self.inc >= 0, self._dtype.type(1), self._dtype.type(-1))
+        return self._sign
 
     @property
     def fs(self):
@@ -135,11 +165,10 @@ class SpringSet:
             live = [s for s in sets if len(s[0])]
             ks = np.array([s[1][0] for s in live], dtype)
             kd = np.array([s[2][0] for s in live], dtype)
-            cls = np.concatenate([np.full(len(s[0]), c) for c, s in enumerate(live)])
-        else:
-            ks, kd, cls = self.ks, self.kd, np.arange(self.count)
-        small = np.uint8 if ks.shape[0] <= 256 else np.int32
-        return np.ascontiguousarray(ks), np.ascontiguousarray(kd), cls.astype(small)
+            small = np.uint8 if ks.shape[0] <= 256 else np.int32
+            cls = np.repeat(np.arange(len(live), dtype=small), [len(s[0]) for s in live])
+            return np.ascontiguousarray(ks), np.ascontiguousarray(kd), cls
+        return self.ks, self.kd, np.arange(self.count, dtype=self.a.dtype)
 
 
 class SpringsStage(Stage):
@@ -180,18 +209,16 @@ class SpringsStage(Stage):
         (w_i + sqrt(w_i w_j))``, and the same with ``kd`` for the damping."""
         s, n = self.set, w.shape[0]
         a, b = s.a, s.b
-        ks = s.ks.astype(np.float64)
-        kd = s.kd.astype(np.float64)
-        wa, wb = w[a], w[b]
-        g = np.sqrt(wa * wb)
-        rows = np.bincount(a, ks * (wa + g), n) + np.bincount(b, ks * (wb + g), n)
-        drows = np.bincount(a, kd * (wa + g), n) + np.bincount(b, kd * (wb + g), n)
+        rows = np.empty(n)
+        drows = np.empty(n)
+        kf.spring_rows(a, b, s.ks, s.kd, np.ascontiguousarray(w, np.float64), rows, drows)
         i = int(np.argmax(rows))
         if not rows[i] > 0:
             return Stiffness(rows, float(drows.max()), None, None)
-        at = np.flatnonzero((a == i) | (b == i))
-        j = int(at[np.argmax(ks[at])])
-        d = dict(particle=i, spring=j, ks=float(ks[j]), kd=float(kd[j]),
+        row = s.inc[s.ptr[i]:s.ptr[i + 1]]
+        at = np.where(row >= 0, row, ~row)  # particle i's springs, in spring order
+        j = int(at[np.argmax(s.ks[at])])
+        d = dict(particle=i, spring=j, ks=float(s.ks[j]), kd=float(s.kd[j]),
                  pair=(int(a[j]), int(b[j])), mass=float(mass[i]))
         omega = math.sqrt(max(float(rows[i]), 0.0))
         cause = (f"the stiffest spring is spring {j} (ks = {d['ks']:g} N/m, "

@@ -1,6 +1,10 @@
 """The notes' derivative loop: clear forces, add each force, gather f/m."""
 
-from .._jit import prange, twin
+import math
+
+import numpy as np
+
+from .._jit import jit, prange, twin
 from ._lanes import (csr_gather, drag_lane, gravity_drag, norm3, scale3, spring_diff,
                      spring_pull, weight)
 
@@ -145,3 +149,74 @@ def derivative_springs(xs, vs, mass, inv_mass, grav_drag, springs, f, a):
         f[1, i] = sy
         f[2, i] = sz
         a[0, i], a[1, i], a[2, i] = scale3(sx, sy, sz, inv_mass[i])
+
+
+# -- building the springs' structures (once per scene contents) --------------------
+@jit
+def spring_incidence(a, b, ptr, rest, cls, inc, other, rest_inc, cls_inc):
+    """The springs' CSR incidence, by a counting sort in one serial pass.
+
+    Row i (``ptr[i]:ptr[i+1]``, ``ptr`` (N+1,) given) lists, in spring order,
+    ``s`` where ``a[s] == i`` and ``~s`` (= ``-s - 1``) where ``b[s] == i``:
+    the order ``lexsort((spring, end))`` gives, in O(M) instead of a sort.
+    Per incidence also the other end, the rest length [m] and the (ks, kd)
+    class of its spring (``derivative_springs``'s arrays).
+    """
+    pos = ptr[:-1].copy()
+    for s in range(a.shape[0]):
+        i = a[s]
+        j = b[s]
+        c = pos[i]
+        inc[c] = s
+        other[c] = j
+        rest_inc[c] = rest[s]
+        cls_inc[c] = cls[s]
+        pos[i] = c + 1
+        c = pos[j]
+        inc[c] = ~s
+        other[c] = i
+        rest_inc[c] = rest[s]
+        cls_inc[c] = cls[s]
+        pos[j] = c + 1
+
+
+@jit
+def spring_lengths(xs, pairs, out):
+    """``out[s] = |x_a - x_b|`` [m] in float64 for pairs (M, 2), as
+    ``sqrt((lx^2 + ly^2) + lz^2)``: the bits of ``np.linalg.norm`` along the
+    component axis, without its (3, M) temporaries."""
+    for s in range(pairs.shape[0]):
+        i = pairs[s, 0]
+        j = pairs[s, 1]
+        lx = np.float64(xs[0, i]) - np.float64(xs[0, j])
+        ly = np.float64(xs[1, i]) - np.float64(xs[1, j])
+        lz = np.float64(xs[2, i]) - np.float64(xs[2, j])
+        out[s] = math.sqrt(lx * lx + ly * ly + lz * lz)
+
+
+@jit
+def spring_rows(a, b, ks, kd, w, rows, drows):
+    """Gershgorin rows of the springs (``SpringsStage.stiffness``), float64:
+    ``rows_i = sum_{a_s = i} ks_s (w_i + g_s) + sum_{b_s = i} ks_s (w_i + g_s)``
+    with ``g_s = sqrt(w_a w_b)``, each sum in spring order (the bits of two
+    ``np.bincount`` added), and the same with ``kd`` into ``drows``."""
+    n = rows.shape[0]
+    ra = np.zeros(n)
+    rb = np.zeros(n)
+    da = np.zeros(n)
+    db = np.zeros(n)
+    for s in range(a.shape[0]):
+        i = a[s]
+        j = b[s]
+        wa = w[i]
+        wb = w[j]
+        g = math.sqrt(wa * wb)
+        k1 = np.float64(ks[s])
+        k2 = np.float64(kd[s])
+        ra[i] += k1 * (wa + g)
+        rb[j] += k1 * (wb + g)
+        da[i] += k2 * (wa + g)
+        db[j] += k2 * (wb + g)
+    for i in range(n):
+        rows[i] = ra[i] + rb[i]
+        drows[i] = da[i] + db[i]
