@@ -116,10 +116,7 @@ class SpringSet:
             self.rest[lo:hi] = rest
             lo = hi
         self.ptr = np.zeros(n + 1, np.int64)
-        deg = np.bincount(self.a, minlength=n)
-        deg += np.bincount(self.b, minlength=n)
-        np.cumsum(deg, out=self.ptr[1:])
-        del deg
+        kf.spring_rows_ptr(self.a, self.b, self.ptr)
         self._dtype = dtype
         self._fs = self._spring = self._sign = None
         # For the one-pass kernel (forces.derivative_springs): per incidence

@@ -153,6 +153,17 @@ def derivative_springs(xs, vs, mass, inv_mass, grav_drag, springs, f, a):
 
 # -- building the springs' structures (once per scene contents) --------------------
 @jit
+def spring_rows_ptr(a, b, ptr):
+    """CSR row pointers of the springs' incidence: ``ptr[i+1] - ptr[i]`` is
+    the number of springs at particle i; ``ptr`` (N+1,) int64, zeroed."""
+    for s in range(a.shape[0]):
+        ptr[a[s] + 1] += 1
+        ptr[b[s] + 1] += 1
+    for i in range(ptr.shape[0] - 1):
+        ptr[i + 1] += ptr[i]
+
+
+@jit
 def spring_incidence(a, b, ptr, rest, cls, inc, other, rest_inc, cls_inc):
     """The springs' CSR incidence, by a counting sort in one serial pass.
 
