@@ -2,7 +2,7 @@
 (``docs/performance-springs.md``): one process, the variants interleaved,
 the minimum of repeats (the machine is shared).
 
-    python -m bench.spring_layouts [--sizes 1e4 1e5 1e6] [--repeats 7]
+    python -m bench.spring_layouts [--sizes 1e4 1e5 1e6] [--repeats 7] [--goal]
 
 Every variant computes the whole derivative of the bench cloth (gravity,
 drag, both spring sets, ``a = f / m``) and is checked bit for bit against
@@ -29,6 +29,7 @@ import time
 import numba
 import numpy as np
 
+from fastparticles.kernels import forces as kforces
 from fastparticles.scene import state_of
 
 from . import scenes
@@ -227,6 +228,8 @@ def variants(scene, L):
     f = np.zeros_like(xs)
     acc = np.zeros_like(xs)
     g, k = L["g"], L["k"]
+    one_pass = kforces.derivative_springs.pick(plan.n)  # what plan.derivative ran before
+    csr = (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t)
 
     def once_csr():
         once_springs(xs, vs, L["a32"], L["b32"], sp.ks, sp.kd, sp.rest, L["fs"], L["live"])
@@ -242,7 +245,7 @@ def variants(scene, L):
 
     return f, acc, {
         "blocked + CSR": blocked_csr,
-        "one-pass CSR": lambda: plan.derivative(xs, vs, 0.0, f, acc),
+        "one-pass CSR": lambda: one_pass(xs, vs, mass, w, plan.grav_drag_record, csr, f, acc),
         "staged CSR": lambda: plan.derivative_stages(xs, vs, 0.0, f, acc),
         "once + CSR": once_csr,
         "once + ELL": once_ell,
@@ -276,8 +279,30 @@ def measure(n, dtype, repeats, calls):
     return s.n, L["sp"].count, L["kmax"], best, same
 
 
+def goal(n, dtype, repeats, steps=5):
+    """Whole symplectic Euler steps of the bench cloth: fastparticles
+    against the two-pass baseline (``baseline_twopass``), interleaved."""
+    from . import baseline_twopass
+
+    s = scenes.cloth(n, dtype)
+    b = baseline_twopass.Cloth(n, dtype)
+    fns = {"fastparticles": lambda: s.step(scenes.CLOTH_DT, n=steps, method="symplectic_euler"),
+           "two-pass": lambda: b.step(steps)}
+    best = {k: math.inf for k in fns}
+    for fn in fns.values():
+        fn()
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            best[k] = min(best[k], (time.perf_counter() - t) / steps)
+    return s.n, best
+
+
 def main():
     p = argparse.ArgumentParser()
+    p.add_argument("--goal", action="store_true", help="whole steps against the two-pass "
+                   "baseline instead of the derivative layouts")
     p.add_argument("--sizes", nargs="*", type=float, default=[1e4, 1e5, 1e6])
     p.add_argument("--dtypes", nargs="*", default=["float64", "float32"])
     p.add_argument("--repeats", type=int, default=7)
@@ -285,6 +310,13 @@ def main():
     print(f"threads {numba.get_num_threads()}, load {os.getloadavg()[0]:.2f}")
     for dtype in args.dtypes:
         for size in args.sizes:
+            if args.goal:
+                n, best = goal(int(size), np.dtype(dtype), args.repeats)
+                fp_, tp = best["fastparticles"], best["two-pass"]
+                print(f"{dtype} N={n} (load {os.getloadavg()[0]:.2f}): fastparticles "
+                      f"{n / fp_ / 1e6:.1f}, two-pass {n / tp / 1e6:.1f} M particle-steps/s, "
+                      f"ratio {tp / fp_:.2f}")
+                continue
             n = int(size)
             calls = max(3, min(200, 2 * 10**6 // n))
             n, m, kmax, best, same = measure(n, np.dtype(dtype), args.repeats, calls)

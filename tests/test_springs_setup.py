@@ -112,3 +112,38 @@ def test_first_particles_masses_not_copied():
     assert np.array_equal(model_of(s).mass, [1.0, 2.0, 3.0, 4.0, 0.5, 0.5])
     assert np.array_equal(model_of(s).inv_mass, [1.0, 0.5, 1 / 3.0, 0.25, 2.0, 2.0])
     assert m1.shape == (4,)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_staged_range_gives_the_one_pass_bits(dtype):
+    """Between ``plan.STAGED_SPRINGS`` the plan runs the staged derivative;
+    the one-pass kernel on the same arrays gives the very same bits."""
+    from fastparticles import plan as fplan
+    from fastparticles.kernels import forces as kf
+    from fastparticles.scene import state_of
+
+    x, structural, shear, corners = fp.builders.cloth((41, 37), spacing=0.02,
+                                                      origin=(0.0, 0.0, 0.3))
+    assert fplan.STAGED_SPRINGS[0] <= x.shape[0] < fplan.STAGED_SPRINGS[1]
+    rng = np.random.default_rng(2)
+    s = fp.Scene(dtype=dtype)
+    s.add_particles(x + rng.normal(scale=0.003, size=x.shape),
+                    v=rng.normal(scale=0.2, size=x.shape), mass=0.015)
+    s.add(fp.Springs(structural, ks=180.0, kd=0.04))
+    s.add(fp.Springs(shear, ks=45.0, kd=0.015))
+    s.pin(corners[:2])
+    s.add(fp.Gravity((0.1, 0.0, -9.7)))
+    s.add(fp.Drag(k=0.0009))
+    plan, st = s.plan(), state_of(s)
+    f1, a1 = np.zeros_like(st.xs), np.zeros_like(st.xs)
+    ran, stages = [], plan.derivative_stages
+    plan.derivative_stages = lambda *args: (ran.append(1), stages(*args))
+    plan.derivative(st.xs, st.vs, 0.0, f1, a1)
+    assert ran  # the staged path ran
+    sp = plan.springs
+    u = np.uint64 if dtype == np.float64 else np.uint32
+    for kernel in (kf.derivative_springs.serial, kf.derivative_springs.parallel):
+        f2, a2 = np.full_like(st.xs, np.nan), np.full_like(st.xs, np.nan)
+        kernel(st.xs, st.vs, plan.mass, plan.inv_mass, plan.grav_drag_record,
+               (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t), f2, a2)
+        assert np.array_equal(f1.view(u), f2.view(u)) and np.array_equal(a1.view(u), a2.view(u))

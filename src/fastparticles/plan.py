@@ -25,6 +25,14 @@ from .planes import PlaneSet as _Planes
 
 __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
 
+#: Scenes with springs and this many particles, up to ``STAGED_SPRINGS[1]``,
+#: take the staged derivative (each spring once, then the CSR gather) instead
+#: of the one-pass kernel (each spring at both ends): measured 1.2-2x faster
+#: there on the bench cloth, 0.8x at 1e6 where the per-spring array's traffic
+#: costs more than the second square root and division saves
+#: (``bench/spring_layouts.py``, docs/performance-springs.md).  Same bits.
+STAGED_SPRINGS = (1_000, 500_000)
+
 #: The planes as the adaptive method's contact events take them (``planes``: the
 #: record ``(pp, pn, kr, mu)`` of ``kernels.contacts``, the Plan's stored one).
 Contacts = namedtuple("Contacts", "inv_mass pp pn kr mu planes")
@@ -78,7 +86,9 @@ class Plan:
         self._clear = kf.clear.pick(n)
         self._accel = kf.accel.pick(n)
         self._collide = kc.planes.pick(n)
-        if self.one_pass:
+        self._one_pass = None
+        staged = self.springs is not None and STAGED_SPRINGS[0] <= n < STAGED_SPRINGS[1]
+        if self.one_pass and not staged:
             # One pass for the whole derivative; without springs its CSR is
             # empty (one launch instead of clear, gravity, drag and accel).
             self._one_pass = kf.derivative_springs.pick(n)
@@ -190,9 +200,10 @@ class Plan:
 
         When every force has a lane in it (gravity, drag, springs) this is
         one pass over the particles (``kernels.forces.derivative_springs``),
-        with the same bits as the stages.
+        with the same bits as the stages, except for scenes with springs of
+        ``STAGED_SPRINGS`` particles, where the stages are faster.
         """
-        if self.one_pass:
+        if self._one_pass is not None:
             self._one_pass(xs, vs, self.mass, self.inv_mass, self.grav_drag_record, self._csr, f, a)
             return
         self.derivative_stages(xs, vs, t, f, a)
