@@ -99,8 +99,8 @@ class Cloth:
         self.w = 1 / self.m
         self.w[corners[:2]] = 0
         self.g = np.array(scenes.G, dtype)
-        self.dt = dtype(scenes.CLOTH_DT)
-        self.k = dtype(0.0005)
+        self.dt = np.dtype(dtype).type(scenes.CLOTH_DT)
+        self.k = np.dtype(dtype).type(0.0005)
 
     def step(self, n=1):
         for _ in range(n):

@@ -32,7 +32,7 @@ import numpy as np
 from fastparticles.kernels import forces as kforces
 from fastparticles.scene import state_of
 
-from . import scenes
+from . import scenes, triad
 
 _JIT = dict(parallel=True, cache=True, nogil=True, error_model="numpy", boundscheck=False)
 BLOCK = 256
@@ -321,6 +321,15 @@ def main():
             calls = max(3, min(200, 2 * 10**6 // n))
             n, m, kmax, best, same = measure(n, np.dtype(dtype), args.repeats, calls)
             print(f"{dtype} N={n} springs={m} K={kmax} (load {os.getloadavg()[0]:.2f})")
+            if n >= 10**6 and np.dtype(dtype) == np.float64:
+                # The one-pass layout's traffic (docs/performance-springs.md):
+                # 120 B per particle + 13 B per incidence, STREAM's counting.
+                traffic = 120 + 13 * 2 * m / n
+                bw = max(triad.bandwidth(n=int(traffic * n) // 24, repeats=5) for _ in range(2))
+                t1 = best["one-pass CSR"]
+                print(f"  one-pass CSR: {traffic:.0f} B/particle, {traffic * n / t1 / 1e9:.2f} "
+                      f"GB/s of triad {bw / 1e9:.2f} GB/s (same working set): "
+                      f"{traffic * n / t1 / bw:.2f} of the bound")
             ref = best["one-pass CSR"]
             for name, t in best.items():
                 print(f"  {name:14s} {t * 1e3:9.3f} ms  {n / t / 1e6:8.1f} M particle/s  "

@@ -89,36 +89,30 @@ class SpringSet:
 
     Built in O(M) (a counting sort, ``kernels.forces.spring_incidence``)
     with no temporary larger than one per-spring array.  Kept: ``a``, ``b``
-    (int32 below 2**31 particles), ``ks``, ``kd``, ``rest`` (M,), ``ptr``
-    (N+1,) and per incidence ``inc`` (``s`` at end a, ``~s`` at end b),
-    ``other``, ``rest_inc``, ``cls``; ``spring``, ``sign`` (the staged and
-    implicit paths) and ``fs`` are made on first use.
+    (int32 below 2**31 particles), ``ptr`` (N+1,) and per incidence ``inc``
+    (``s`` at end a, ``~s`` at end b), ``other``, ``rest_inc``, ``cls``
+    with the class tables ``ks_t``, ``kd_t``: what the one-pass kernel
+    reads.  The per-spring ``ks``, ``kd``, ``rest`` (the staged and implicit
+    paths, the energy), ``spring``, ``sign`` and ``fs`` are made on first use.
     """
 
     def __init__(self, model, dtype):
-        sets = model.springs
+        sets = self._sets = list(model.springs)
         n = model.n
         self.count = m = sum(p.shape[0] for p, *_ in sets)
         self.sets = len(sets)
         idx = np.int32 if max(n, 2 * m) < 2**31 else np.int64
         self.a = np.empty(m, idx)
         self.b = np.empty(m, idx)
-        self.ks = np.empty(m, dtype)
-        self.kd = np.empty(m, dtype)
-        self.rest = np.empty(m, dtype)
         lo = 0
-        for p, ks, kd, rest in sets:  # filled in place: no concatenated copies
-            hi = lo + p.shape[0]
-            self.a[lo:hi] = p[:, 0]
-            self.b[lo:hi] = p[:, 1]
-            self.ks[lo:hi] = ks
-            self.kd[lo:hi] = kd
-            self.rest[lo:hi] = rest
-            lo = hi
+        for p, *_ in sets:  # filled in place: no concatenated copies
+            self.a[lo:lo + p.shape[0]] = p[:, 0]
+            self.b[lo:lo + p.shape[0]] = p[:, 1]
+            lo += p.shape[0]
         self.ptr = np.zeros(n + 1, np.int64)
         kf.spring_rows_ptr(self.a, self.b, self.ptr)
         self._dtype = dtype
-        self._fs = self._spring = self._sign = None
+        self._fs = self._spring = self._sign = self._ks = self._kd = self._rest = None
         # For the one-pass kernel (forces.derivative_springs): per incidence
         # the other end, the rest length and an index into small (ks, kd)
         # tables, so a step streams 13 bytes per incidence (float64) and
@@ -128,8 +122,46 @@ class SpringSet:
         self.other = np.empty(2 * m, idx)
         self.rest_inc = np.empty(2 * m, dtype)
         self.cls = np.empty(2 * m, cls.dtype)
-        kf.spring_incidence(self.a, self.b, self.ptr, self.rest, cls, self.inc, self.other,
-                            self.rest_inc, self.cls)
+        pos, lo = self.ptr[:-1].copy(), 0
+        for p, _, _, rest in sets:
+            kf.spring_incidence(self.a, self.b, pos, lo, rest, cls, self.inc, self.other,
+                                self.rest_inc, self.cls)
+            lo += p.shape[0]
+
+    def _joined(self, k):
+        out = np.empty(self.count, self._dtype)
+        lo = 0
+        for entry in self._sets:
+            out[lo:lo + entry[k].shape[0]] = entry[k]
+            lo += entry[k].shape[0]
+        return out
+
+    @property
+    def ks(self):
+        """Stiffness of each spring [N/m], (M,) in the dtype."""
+        if self._ks is None:
+            self._ks = self._joined(1)
+        return self._ks
+
+    @property
+    def kd(self):
+        """Damping of each spring [N s/m], (M,) in the dtype."""
+        if self._kd is None:
+            self._kd = self._joined(2)
+        return self._kd
+
+    @property
+    def rest(self):
+        """Rest length of each spring [m], (M,) in the dtype."""
+        if self._rest is None:
+            self._rest = self._joined(3)
+        return self._rest
+
+    @property
+    def damped(self):
+        """Whether some spring has ``kd != 0`` in the dtype (``kd >= 0``, so
+        the largest decides; no per-spring array is made)."""
+        return any(p.shape[0] and self._dtype.type(kd.max()) != 0 for p, _, kd, _ in self._sets)
 
     @property
     def spring(self):
@@ -145,6 +177,20 @@ class SpringSet:
         if self._sign is None:
             self._sign = np.where(self.inc >= 0, self._dtype.type(1), self._dtype.type(-1))
         return self._sign
+
+    def rows(self, w):
+        """Gershgorin rows ``(rows, drows)`` (N,) float64 of the stiffness
+        estimate (``kernels.forces.spring_rows``), from each set's arrays."""
+        n = w.shape[0]
+        ra, rb, da, db = (np.zeros(n) for _ in range(4))
+        cast, lo = np.empty(1, self._dtype), 0
+        w = np.ascontiguousarray(w, np.float64)
+        for p, ks, kd, _ in self._sets:
+            kf.spring_rows(self.a, self.b, lo, ks, kd, w, cast, ra, rb, da, db)
+            lo += p.shape[0]
+        ra += rb
+        da += db
+        return ra, da
 
     @property
     def fs(self):
@@ -179,7 +225,7 @@ class SpringsStage(Stage):
 
     def __init__(self, springs, n):
         self.set = springs
-        self.velocity_dependent = bool(np.any(springs.kd != 0))
+        self.velocity_dependent = springs.damped
         self._forces = kf.spring_forces.pick(springs.count)
         self._gather = kf.spring_gather.pick(n)
 
@@ -204,18 +250,19 @@ class SpringsStage(Stage):
     def stiffness(self, w, mass):
         """Gershgorin on ``M^-1/2 K M^-1/2``: ``omega^2 <= max_i sum_s ks_s
         (w_i + sqrt(w_i w_j))``, and the same with ``kd`` for the damping."""
-        s, n = self.set, w.shape[0]
+        s = self.set
         a, b = s.a, s.b
-        rows = np.empty(n)
-        drows = np.empty(n)
-        kf.spring_rows(a, b, s.ks, s.kd, np.ascontiguousarray(w, np.float64), rows, drows)
+        rows, drows = s.rows(w)
         i = int(np.argmax(rows))
         if not rows[i] > 0:
             return Stiffness(rows, float(drows.max()), None, None)
         row = s.inc[s.ptr[i]:s.ptr[i + 1]]
         at = np.where(row >= 0, row, ~row)  # particle i's springs, in spring order
-        j = int(at[np.argmax(s.ks[at])])
-        d = dict(particle=i, spring=j, ks=float(s.ks[j]), kd=float(s.kd[j]),
+        ks_at = s.ks_t[s.cls[s.ptr[i]:s.ptr[i + 1]]]  # their ks, without a per-spring array
+        q = int(np.argmax(ks_at))
+        j = int(at[q])
+        kd_j = s.kd_t[s.cls[s.ptr[i] + q]]
+        d = dict(particle=i, spring=j, ks=float(ks_at[q]), kd=float(kd_j),
                  pair=(int(a[j]), int(b[j])), mass=float(mass[i]))
         omega = math.sqrt(max(float(rows[i]), 0.0))
         cause = (f"the stiffest spring is spring {j} (ks = {d['ks']:g} N/m, "

@@ -164,29 +164,32 @@ def spring_rows_ptr(a, b, ptr):
 
 
 @jit
-def spring_incidence(a, b, ptr, rest, cls, inc, other, rest_inc, cls_inc):
-    """The springs' CSR incidence, by a counting sort in one serial pass.
+def spring_incidence(a, b, pos, lo, rest, cls, inc, other, rest_inc, cls_inc):
+    """Springs ``lo .. lo + len(rest)`` into the CSR incidence, by a counting
+    sort: one serial pass per spring set, the sets in order.
 
-    Row i (``ptr[i]:ptr[i+1]``, ``ptr`` (N+1,) given) lists, in spring order,
-    ``s`` where ``a[s] == i`` and ``~s`` (= ``-s - 1``) where ``b[s] == i``:
-    the order ``lexsort((spring, end))`` gives, in O(M) instead of a sort.
-    Per incidence also the other end, the rest length [m] and the (ks, kd)
-    class of its spring (``derivative_springs``'s arrays).
+    ``pos`` (N,) is each row's next free entry (``ptr[:-1]`` before the first
+    set).  Row i ends up listing, in spring order, ``s`` where ``a[s] == i``
+    and ``~s`` (= ``-s - 1``) where ``b[s] == i``: the order
+    ``lexsort((spring, end))`` gives, in O(M) instead of a sort.  Per
+    incidence also the other end, the rest length [m] (``rest`` is the set's,
+    float64, stored in the dtype of ``rest_inc``) and the (ks, kd) class of
+    its spring (``derivative_springs``'s arrays).
     """
-    pos = ptr[:-1].copy()
-    for s in range(a.shape[0]):
+    for t in range(rest.shape[0]):
+        s = lo + t
         i = a[s]
         j = b[s]
         c = pos[i]
         inc[c] = s
         other[c] = j
-        rest_inc[c] = rest[s]
+        rest_inc[c] = rest[t]
         cls_inc[c] = cls[s]
         pos[i] = c + 1
         c = pos[j]
         inc[c] = ~s
         other[c] = i
-        rest_inc[c] = rest[s]
+        rest_inc[c] = rest[t]
         cls_inc[c] = cls[s]
         pos[j] = c + 1
 
@@ -206,28 +209,25 @@ def spring_lengths(xs, pairs, out):
 
 
 @jit
-def spring_rows(a, b, ks, kd, w, rows, drows):
-    """Gershgorin rows of the springs (``SpringsStage.stiffness``), float64:
-    ``rows_i = sum_{a_s = i} ks_s (w_i + g_s) + sum_{b_s = i} ks_s (w_i + g_s)``
-    with ``g_s = sqrt(w_a w_b)``, each sum in spring order (the bits of two
-    ``np.bincount`` added), and the same with ``kd`` into ``drows``."""
-    n = rows.shape[0]
-    ra = np.zeros(n)
-    rb = np.zeros(n)
-    da = np.zeros(n)
-    db = np.zeros(n)
-    for s in range(a.shape[0]):
+def spring_rows(a, b, lo, ks, kd, w, cast, ra, rb, da, db):
+    """Gershgorin rows of springs ``lo .. lo + len(ks)`` (one set; the sets
+    in order), float64, for ``SpringsStage.stiffness``: adds ``ks_s (w_i +
+    g_s)`` with ``g_s = sqrt(w_a w_b)`` into ``ra[a_s]`` and ``rb[b_s]``, the
+    same with ``kd`` into ``da``, ``db``, in spring order (the bits of
+    ``np.bincount``); ``ks``, ``kd`` (the set's float64) are first rounded to
+    the dtype of ``cast`` (a (1,) scratch array), as the scene holds them."""
+    for t in range(ks.shape[0]):
+        s = lo + t
         i = a[s]
         j = b[s]
         wa = w[i]
         wb = w[j]
         g = math.sqrt(wa * wb)
-        k1 = np.float64(ks[s])
-        k2 = np.float64(kd[s])
+        cast[0] = ks[t]
+        k1 = np.float64(cast[0])
+        cast[0] = kd[t]
+        k2 = np.float64(cast[0])
         ra[i] += k1 * (wa + g)
         rb[j] += k1 * (wb + g)
         da[i] += k2 * (wa + g)
         db[j] += k2 * (wb + g)
-    for i in range(n):
-        rows[i] = ra[i] + rb[i]
-        drows[i] = da[i] + db[i]
