@@ -21,6 +21,8 @@ def _scene(rng, dtype, n=300, uniform=True, springs=400):
         b = (a + rng.integers(1, n, m)) % n  # never a self-spring
         ks = 120.0 + 10 * k if uniform else rng.uniform(50, 300, m)
         s.add(fp.Springs(np.stack([a, b], axis=1), ks=ks, kd=0.03 + 0.01 * k))
+        if k == 0:
+            s.add(fp.Springs(np.zeros((0, 2), np.int64), ks=99.0))  # an empty set between
     return s
 
 
