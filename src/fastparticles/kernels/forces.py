@@ -1,6 +1,10 @@
 """The notes' derivative loop: clear forces, add each force, gather f/m."""
 
-from .._jit import prange, twin
+import math
+
+import numpy as np
+
+from .._jit import jit, prange, twin
 from ._lanes import (csr_gather, drag_lane, gravity_drag, norm3, scale3, spring_diff,
                      spring_pull, weight)
 
@@ -145,3 +149,85 @@ def derivative_springs(xs, vs, mass, inv_mass, grav_drag, springs, f, a):
         f[1, i] = sy
         f[2, i] = sz
         a[0, i], a[1, i], a[2, i] = scale3(sx, sy, sz, inv_mass[i])
+
+
+# -- building the springs' structures (once per scene contents) --------------------
+@jit
+def spring_rows_ptr(a, b, ptr):
+    """CSR row pointers of the springs' incidence: ``ptr[i+1] - ptr[i]`` is
+    the number of springs at particle i; ``ptr`` (N+1,) int64, zeroed."""
+    for s in range(a.shape[0]):
+        ptr[a[s] + 1] += 1
+        ptr[b[s] + 1] += 1
+    for i in range(ptr.shape[0] - 1):
+        ptr[i + 1] += ptr[i]
+
+
+@jit
+def spring_incidence(a, b, pos, lo, rest, cls, inc, other, rest_inc, cls_inc):
+    """Springs ``lo .. lo + len(rest)`` into the CSR incidence, by a counting
+    sort: one serial pass per spring set, the sets in order.
+
+    ``pos`` (N,) is each row's next free entry (``ptr[:-1]`` before the first
+    set).  Row i ends up listing, in spring order, ``s`` where ``a[s] == i``
+    and ``~s`` (= ``-s - 1``) where ``b[s] == i``: the order
+    ``lexsort((spring, end))`` gives, in O(M) instead of a sort.  Per
+    incidence also the other end, the rest length [m] (``rest`` is the set's,
+    float64, stored in the dtype of ``rest_inc``) and the (ks, kd) class of
+    its spring (``derivative_springs``'s arrays).
+    """
+    for t in range(rest.shape[0]):
+        s = lo + t
+        i = a[s]
+        j = b[s]
+        c = pos[i]
+        inc[c] = s
+        other[c] = j
+        rest_inc[c] = rest[t]
+        cls_inc[c] = cls[s]
+        pos[i] = c + 1
+        c = pos[j]
+        inc[c] = ~s
+        other[c] = i
+        rest_inc[c] = rest[t]
+        cls_inc[c] = cls[s]
+        pos[j] = c + 1
+
+
+@jit
+def spring_lengths(xs, pairs, out):
+    """``out[s] = |x_a - x_b|`` [m] in float64 for pairs (M, 2), as
+    ``sqrt((lx^2 + ly^2) + lz^2)``: the bits of ``np.linalg.norm`` along the
+    component axis, without its (3, M) temporaries."""
+    for s in range(pairs.shape[0]):
+        i = pairs[s, 0]
+        j = pairs[s, 1]
+        lx = np.float64(xs[0, i]) - np.float64(xs[0, j])
+        ly = np.float64(xs[1, i]) - np.float64(xs[1, j])
+        lz = np.float64(xs[2, i]) - np.float64(xs[2, j])
+        out[s] = math.sqrt(lx * lx + ly * ly + lz * lz)
+
+
+@jit
+def spring_rows(a, b, lo, ks, kd, w, cast, ra, rb, da, db):
+    """Gershgorin rows of springs ``lo .. lo + len(ks)`` (one set; the sets
+    in order), float64, for ``SpringsStage.stiffness``: adds ``ks_s (w_i +
+    g_s)`` with ``g_s = sqrt(w_a w_b)`` into ``ra[a_s]`` and ``rb[b_s]``, the
+    same with ``kd`` into ``da``, ``db``, in spring order (the bits of
+    ``np.bincount``); ``ks``, ``kd`` (the set's float64) are first rounded to
+    the dtype of ``cast`` (a (1,) scratch array), as the scene holds them."""
+    for t in range(ks.shape[0]):
+        s = lo + t
+        i = a[s]
+        j = b[s]
+        wa = w[i]
+        wb = w[j]
+        g = math.sqrt(wa * wb)
+        cast[0] = ks[t]
+        k1 = np.float64(cast[0])
+        cast[0] = kd[t]
+        k2 = np.float64(cast[0])
+        ra[i] += k1 * (wa + g)
+        rb[j] += k1 * (wb + g)
+        da[i] += k2 * (wa + g)
+        db[j] += k2 * (wb + g)
