@@ -7,9 +7,10 @@ Baraff's *Physically Based Modeling* notes, plus point-plane collisions.
 from . import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR before numba loads)
 from . import builders
 from .errors import InstabilityError, StabilityWarning
-from .forces import Drag, ForceField, Gravity, Springs
+from .forces import Contact, Drag, ForceField, Gravity, LennardJones, PairForce, Springs
 from . import methods  # fp.methods() lists the method names
 from .planes import Plane
+from .box import Box
 from .scene import Scene
 from .scenefile import LoadedScene, load_scene
 from .threads import get_threads, set_threads
@@ -19,6 +20,7 @@ from .tracers import Tracers
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "Gravity", "Drag", "Springs", "ForceField", "Plane",
+           "Box", "LennardJones", "Contact", "PairForce",
            "Trajectory", "Energy", "Tracers", "InstabilityError", "StabilityWarning", "methods",
            "builders", "load_scene", "LoadedScene", "load_trajectory", "trajectory_energies",
            "set_threads", "get_threads", "__version__"]

@@ -269,3 +269,31 @@ def pairs(value, name, n=None, numbering="", shape_desc="(m, 2)"):
         raise ValueError(f"{name}: pair {p[i].tolist()} is not two different "
                          f"particles{of}{valid}, at item {i} ({why})")
     return p
+
+
+# -- particle interactions (radii, the periodic box) ----------------------------
+def radii(value, name, count, dtype):
+    """Sphere radii [m]: a scalar or (count,) array, finite in ``dtype`` and
+    ``>= 0``; returned as (count,) in ``dtype``."""
+    return per_item(value, name, count, np.dtype(dtype), low=0.0)
+
+
+def periodic_flags(value, name):
+    """Three booleans, one per axis (``(True, False, True)``), as a tuple."""
+    if isinstance(value, np.ndarray) and value.dtype == bool and value.shape == (3,):
+        value = value.tolist()
+    return tuple(sequence(value, name, flag, length=3, what="booleans (one per axis)"))
+
+
+def open_box(low, high, name):
+    """Box corners [m]: finite 3-vectors with ``high > low`` on every axis
+    (a box with volume) and ``high - low`` finite; the float64 pair.  The
+    fields are reported as ``<name>.lo`` and ``<name>.hi``."""
+    lo, hi = vec3(low, f"{name}.lo"), vec3(high, f"{name}.hi")
+    got = f"got lo = {short(lo.tolist())}, hi = {short(hi.tolist())}"
+    if np.any(hi <= lo):
+        raise ValueError(f"{name}.hi: must be > lo in every component, {got}")
+    with np.errstate(over="ignore"):
+        if not np.all(np.isfinite(hi - lo)):
+            raise ValueError(f"{name}.hi: hi - lo overflows float64, {got}; use a smaller box")
+    return lo, hi

@@ -20,10 +20,12 @@ class Model:
         ``1 / mass`` [1/kg], 0 for pinned particles.
     pinned : ndarray of bool, shape (N,)
         True where a particle is pinned.
+    radius : ndarray, shape (N,)
+        Sphere radii [m], ``>= 0`` (all 0 unless given: point particles).
     items : list
         Every force and plane object added, in the order added (what
         ``Scene.forces``, ``Scene.planes`` and ``Scene.remove`` work from).
-    gravity, drag, fields, planes : list
+    gravity, drag, fields, planes, box : list
         The force and plane objects added, by kind, in order (one list per
         force kind, named by its record's ``KIND``).
     springs : list of tuple
@@ -37,10 +39,12 @@ class Model:
         self.mass = np.zeros(0, dtype)
         self.inv_mass = np.zeros(0, dtype)
         self.pinned = np.zeros(0, bool)
+        self.radius = np.zeros(0, dtype)
         self.items = []
         for record in RECORDS:  # gravity, drag, springs, fields, ... (Record.entry each)
             setattr(self, record.KIND, [])
         self.planes = []
+        self.box = []  # at most one Box (Scene.add refuses a second)
 
     @property
     def n(self):

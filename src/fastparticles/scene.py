@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _checks, methods
+from .box import Box
 from .forces import RECORDS
 from .kernels import energy as ke
 from .model import Model
@@ -47,7 +48,7 @@ def _read_only(a):
 
 
 #: What ``add`` accepts: every force kind's record, and planes.
-_ADDABLE = RECORDS + (Plane,)
+_ADDABLE = RECORDS + (Plane, Box)
 
 
 class Scene(Stepping):
@@ -77,7 +78,8 @@ class Scene(Stepping):
     # -- building ------------------------------------------------------------
     @exclusive
     def add_particles(self, x: npt.ArrayLike, v: npt.ArrayLike | None = None,
-                      mass: npt.ArrayLike = 1.0) -> npt.NDArray[np.int64]:
+                      mass: npt.ArrayLike = 1.0,
+                      radius: npt.ArrayLike = 0.0) -> npt.NDArray[np.int64]:
         """Add particles; returns their indices (int64 array).
 
         Parameters
@@ -88,17 +90,22 @@ class Scene(Stepping):
             Velocities [m/s], finite; zeros by default.
         mass : float or array_like, shape (k,)
             Masses [kg], finite and > 0 with ``1/mass`` finite in the dtype.
+        radius : float or array_like, shape (k,)
+            Sphere radii [m], finite and >= 0 (``Contact`` pairs touch at
+            ``r_i + r_j``; planes stop the surface, not the centre); 0: a point.
         """
         dt = self._dtype
         pos = _checks.points(x, "x", dt)
         k = pos.shape[0]
         vel = np.zeros_like(pos) if v is None else _checks.points(v, "v", dt, n=k)
         m, inv = _checks.masses(mass, "mass", k, dt)
+        rad = _checks.radii(radius, "radius", k, dt)
         model, n0 = self._model, self._model.n
         self._state.grow(pos, vel)
         model.mass = np.concatenate([model.mass, m])
         model.inv_mass = np.concatenate([model.inv_mass, inv])
         model.pinned = np.concatenate([model.pinned, np.zeros(k, bool)])
+        model.radius = np.concatenate([model.radius, rad])
         self._changed()
         return np.arange(n0, n0 + k, dtype=np.int64)
 
@@ -121,6 +128,9 @@ class Scene(Stepping):
                              "once, so that remove(item) is unambiguous); to add it twice, "
                              "add a copy: scene.add(item.replace())")
         self._check_fits(item)
+        check = getattr(item, "check_model", None)  # the domain rules (Box, pair forces)
+        if check is not None:
+            check(model)
         getattr(model, item.KIND).append(item.entry(model.n, self._state.xs))
         model.items.append(item)
         self._changed()
@@ -175,12 +185,17 @@ class Scene(Stepping):
         """The force objects in the scene (Gravity, Drag, Springs,
         ForceField), in the order added; a tuple (change it with
         :meth:`add` and :meth:`remove`)."""
-        return tuple(it for it in self._model.items if not isinstance(it, Plane))
+        return tuple(it for it in self._model.items if not isinstance(it, (Plane, Box)))
 
     @property
     def planes(self) -> tuple[Plane, ...]:
         """The Plane objects in the scene, in the order added; a tuple."""
         return tuple(it for it in self._model.items if isinstance(it, Plane))
+
+    @property
+    def box(self) -> Box | None:
+        """The scene's :class:`~fastparticles.box.Box`, or None."""
+        return self._model.box[0] if self._model.box else None
 
     def _check_fits(self, item):
         # A float64 parameter that is finite may still overflow a float32 scene.
@@ -263,6 +278,11 @@ class Scene(Stepping):
         return _read_only(self._model.inv_mass)
 
     @property
+    def radius(self) -> npt.NDArray[np.floating[Any]]:
+        """Sphere radii [m], (N,) read-only view."""
+        return _read_only(self._model.radius)
+
+    @property
     def pinned(self) -> npt.NDArray[np.intp]:
         """Indices of pinned particles."""
         return np.flatnonzero(self._model.pinned)
@@ -294,7 +314,8 @@ class Scene(Stepping):
         return ParticleSystem(self.plan(), self._state.f)
 
     def energy(self) -> Energy:
-        """Kinetic, potential (gravity + springs) and total energy [J]."""
+        """Kinetic, potential (gravity, springs, Lennard-Jones pairs, the
+        contact springs) and total energy [J]."""
         st = self._state
         kin = ke.kinetic(st.vs, self._model.mass)
         pot = self.plan().potential_energy(st.xs)

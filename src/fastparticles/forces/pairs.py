@@ -1,0 +1,204 @@
+"""The pair stage: every pair force of a scene over one Verlet neighbour list.
+
+:class:`PairStage` is bound once for all the scene's ``LennardJones``,
+``Contact`` and ``PairForce`` records (``forces.KINDS`` names it for all
+three kinds; ``bind_stages`` binds a shared stage once, with the entries of
+every kind it serves).  It owns the neighbour list
+(``kernels.neighbors.build``): the list covers ``range + skin``, where the
+range is the longest of the records' (a Contact's is twice the largest
+radius), and is rebuilt inside ``add_forces`` whenever a particle has moved
+more than ``skin / 2`` since the last build (``kernels.cells.moved_beyond``,
+minimum image on periodic axes), never on a schedule.  The pair kernels sum
+only pairs within their own cutoff, so the forces do not depend on the skin
+or on when the list was rebuilt.
+
+The skin: the largest ``skin`` given on a record, else :data:`SKIN_FRACTION`
+times the range (0.3 for LAMMPS's ``in.lj`` cutoff 2.5; for spheres 0.24 of a
+radius), cut down on a periodic box to what fits ``range + skin <= L / 2``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..kernels import cells as kc
+from ..kernels import neighbors as kn
+from ..kernels import pairs as kp
+from .base import Stage, Stiffness
+from .pair_records import Contact, LennardJones, PairForce
+
+__all__ = ["PairStage", "check_domain", "SKIN_FRACTION", "LJ_CURVATURE"]
+
+#: Default Verlet skin as a fraction of the pair range.
+SKIN_FRACTION = 0.12
+#: ``U''(r_min) sigma^2 / epsilon`` of Lennard-Jones at its minimum
+#: ``r_min = 2^(1/6) sigma``: ``72 / 2^(1/3)`` (docs/numerics.md).
+LJ_CURVATURE = 72.0 / 2.0 ** (1.0 / 3.0)
+
+_KINDS = (LennardJones, Contact, PairForce)
+
+
+def _box_of(model, box):
+    box = box if box is not None else (model.box[0] if model.box else None)
+    if box is None:
+        return None, None, (False, False, False)
+    return box.lo, box.hi, box.periodic
+
+
+def _range_skin(records, radius_max, box_len):
+    """``(range, skin, explicit)`` of the records; the default skin is cut
+    to fit half the shortest periodic length ``box_len`` (inf: none)."""
+    rng = max((r.range(radius_max) for r in records), default=0.0)
+    given = [r.skin for r in records if r.skin is not None]
+    if given:
+        return rng, max(given), True
+    skin = SKIN_FRACTION * rng
+    if math.isfinite(box_len):
+        skin = max(0.0, min(skin, 0.5 * box_len - rng))
+    return rng, skin, False
+
+
+def check_domain(model, box=None, record=None):
+    """ValueError when the scene's pair range plus skin exceeds half a
+    periodic length of its box (the minimum image would miss pairs); with
+    ``box`` or ``record`` the scene as it would be once that is added."""
+    records = [r for k in _KINDS for r in getattr(model, k.KIND)]
+    if record is not None:
+        records.append(record)
+    lo, hi, per = _box_of(model, box)
+    if lo is None or not any(per) or not records:
+        return
+    half = min(0.5 * (hi[a] - lo[a]) for a in range(3) if per[a])
+    rmax = float(model.radius.max()) if model.radius.size else 0.0
+    rng, skin, explicit = _range_skin(records, rmax, 2 * half)
+    if rng + skin > half:
+        top = max(records, key=lambda r: r.range(rmax))
+        field = (f"{type(top).__name__}.cutoff" if not isinstance(top, Contact)
+                 else "radius (Contact pairs reach twice the largest radius)")
+        raise ValueError(f"{field}: the pair range {rng:g} m plus the neighbour skin "
+                         f"{skin:g} m exceeds half the periodic box length {half:g} m (the "
+                         "minimum image would miss pairs); use a larger Box or a shorter "
+                         "range" + (" or a smaller skin" if explicit else ""))
+
+
+class PairStage(Stage):
+    """Every pair force of the scene, over one shared Verlet list."""
+
+    name = "pairs"
+    couples = True
+
+    def __init__(self, lj, contacts, users, model):
+        dt, n = model.dtype, model.n
+        self.n, self.dtype = n, dt
+        self.radius = model.radius
+        rmax = float(model.radius.max()) if n else 0.0
+        self.lo, self.hi, self.per = _box_of(model, None)
+        per = np.array(self.per, bool)
+        lens = [self.hi[a] - self.lo[a] for a in range(3) if per[a]]
+        self.range, self.skin, _ = _range_skin(lj + contacts + users, rmax,
+                                               min(lens) if lens else math.inf)
+        self.L, self.inv_L = kc.image_arrays(self.lo if per.any() else np.zeros(3),
+                                             self.hi if per.any() else np.zeros(3), per, dt)
+        self.periodic = per
+        T = dt.type
+        self.lj = [(T(r.cutoff * r.cutoff), T(r.epsilon), T(r.sigma),
+                    T(kp.lj_shift(r.epsilon, r.sigma, r.cutoff) if r.shift else 0.0), r)
+                   for r in lj]
+        self.contacts = [(T(r.stiffness), T(r.damping), T(r.friction), r) for r in contacts]
+        self.users = [(T(r.cutoff * r.cutoff), r.fn, r) for r in users]
+        self.velocity_dependent = bool(users) or any(r.damping > 0 for r in contacts)
+        self._lj = kp.lj_forces.pick(n)
+        self._contact = kp.contact_forces.pick(n)
+        self._user = kp.pair_forces.pick(n)
+        self.nl = None
+        self.builds = 0  # list builds so far (a statistic; tests read it)
+
+    @classmethod
+    def bind(cls, entries, model):
+        lj = [e for e in entries if isinstance(e, LennardJones)]
+        users = [e for e in entries if isinstance(e, PairForce)]
+        has_r = model.n > 0 and bool(model.radius.max() > 0)
+        contacts = [e for e in entries if isinstance(e, Contact)] if has_r else []
+        if not (lj or contacts or users):
+            return None
+        return cls(lj, contacts, users, model)
+
+    def neighbors(self, xs):
+        """The Verlet list valid at ``xs`` (rebuilt when a particle moved
+        more than skin/2 since the last build), or None when a position is
+        not finite (the caller then returns NaN, for the guard)."""
+        nl = self.nl
+        if nl is not None and not kc.moved_beyond(xs, nl.xs_at_build, self.L, self.inv_L,
+                                                  0.5 * self.skin):
+            return nl
+        if not kc.extent(xs)[0]:
+            return None
+        self.nl = kn.build(xs, self.range, self.skin,
+                           self.lo if self.periodic.any() else None,
+                           self.hi if self.periodic.any() else None, self.periodic)
+        self.builds += 1
+        return self.nl
+
+    def add_forces(self, xs, vs, t, f):
+        nl = self.neighbors(xs)
+        if nl is None:  # blown up: NaN forces, so the guard reports it
+            f[...] = np.nan
+            return
+        ptr, nbr, L, iL = nl.ptr, nl.nbr, self.L, self.inv_L
+        for rc2, eps, sig, _, _ in self.lj:
+            self._lj(xs, ptr, nbr, L, iL, rc2, eps, sig, f)
+        for k, g, mu, _ in self.contacts:
+            self._contact(xs, vs, self.radius, ptr, nbr, L, iL, k, g, g, mu, f)
+        for rc2, fn, _ in self.users:
+            self._user(xs, vs, ptr, nbr, L, iL, rc2, fn, f)
+
+    def describe(self):
+        kinds = ([f"Lennard-Jones eps = {r.epsilon:g}, sigma = {r.sigma:g}, cutoff = "
+                  f"{r.cutoff:g}{' (shifted)' if r.shift else ''}" for *_, r in self.lj]
+                 + [f"contact kn = {r.stiffness:g}, gn = {r.damping:g}, mu = {r.friction:g}"
+                    for *_, r in self.contacts]
+                 + [f"pair force {getattr(r.fn, '__name__', 'fn')} cutoff = {r.cutoff:g}"
+                    for *_, r in self.users])
+        box = "".join("xyz"[a] for a in range(3) if self.periodic[a])
+        return (f"neighbor list (Verlet, range {self.range:g} + skin {self.skin:g}, rebuilt "
+                f"when a particle moves > skin/2{', periodic ' + box if box else ''}) -> "
+                + "; ".join(kinds))
+
+    def energy(self, xs, mass):
+        if not (self.lj or self.contacts):
+            return None
+        nl = self.neighbors(xs)
+        if nl is None:
+            return math.nan
+        e = np.zeros(self.n)
+        pot = 0.0
+        ptr, nbr, L, iL = nl.ptr, nl.nbr, self.L, self.inv_L
+        for rc2, eps, sig, shift, _ in self.lj:
+            pot += float(kp.lj_energy.pick(self.n)(xs, ptr, nbr, L, iL, rc2, eps, sig, shift, e))
+        for k, _, _, _ in self.contacts:
+            pot += float(kp.contact_energy.pick(self.n)(xs, self.radius, ptr, nbr, L, iL, k, e))
+        return pot
+
+    def stiffness(self, w, mass):
+        """``omega^2 <= 2 K w_i`` per particle: a pair of particles of mass m
+        on a spring K vibrates at ``omega^2 = 2 K / m``; K is the contact
+        stiffness, and for Lennard-Jones the curvature at the minimum,
+        ``LJ_CURVATURE epsilon / sigma^2``.  Contact damping adds the rate
+        ``2 gn w`` (normal and tangential)."""
+        K = sum(float(r.stiffness) for *_, r in self.contacts)
+        K += sum(LJ_CURVATURE * r.epsilon / (r.sigma * r.sigma) for *_, r in self.lj)
+        gn = sum(float(r.damping) for *_, r in self.contacts)
+        rows = 2.0 * K * w
+        rate = 2.0 * gn * float(w.max()) if w.size else 0.0
+        if self.users and not K:
+            return Stiffness(None, 0.0, "pair forces may add stiffness the estimate does "
+                             "not see", None)
+        wmax = float(w.max()) if w.size else 0.0
+        if not wmax > 0:
+            return Stiffness(rows, rate, None, None)
+        cause = (f"pair stiffness K = {K:g} N/m (contact kn, Lennard-Jones curvature "
+                 f"72 eps / (2^(1/3) sigma^2)) on the lightest free mass {1 / wmax:g} kg: "
+                 f"omega = sqrt(2 K / m) = {math.sqrt(2 * K * wmax):.4g} rad/s")
+        return Stiffness(rows, rate, cause, None)
