@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from .forces import bind_stages
+from .kernels import cells as kcells
 from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused
@@ -67,6 +68,14 @@ class Plan:
         self.springs = lanes["springs"].set if "springs" in lanes else None
         self.planes = _Planes(model.planes, dt) if model.planes else None
         self.pins = np.flatnonzero(model.pinned) if model.pinned.any() else None
+        #: Radii (N,) when planes must stop the spheres' surfaces (some
+        #: radius > 0 and planes present), else None: the point path.
+        self.radius = model.radius if (model.planes and model.radius.any()) else None
+        #: The periodic wrap ``(lo, hi, periodic)`` in the dtype, or None
+        #: (no Box, or one with no periodic axis).
+        box = model.box[0] if model.box else None
+        self.wrap = ((np.array(box.lo, dt), np.array(box.hi, dt), np.array(box.periodic))
+                     if box is not None and any(box.periodic) else None)
         #: Analyses of this plan by other modules (``stability``), by key:
         #: computed once per plan, and gone with it when the scene changes.
         self.cache = {}
@@ -78,6 +87,8 @@ class Plan:
         self._clear = kf.clear.pick(n)
         self._accel = kf.accel.pick(n)
         self._collide = kc.planes.pick(n)
+        self._collide_r = kc.planes_radius.pick(n)
+        self._wrap = kcells.wrap.pick(n)
         if self.one_pass:
             # One pass for the whole derivative; without springs its CSR is
             # empty (one launch instead of clear, gravity, drag and accel).
@@ -92,6 +103,8 @@ class Plan:
         self._k = self.drag if self.drag is not None else zero
         p = self.planes if self.planes is not None else _Planes([], dt)
         self._planes4 = (p.pp, p.pn, p.kr, p.mu)
+        none = _Planes([], dt)
+        self._no_planes = (none.pp, none.pn, none.kr, none.mu)
         # The kernels' parameter records, built once per scene contents (a
         # tuple built per call costs ~0.7 us a launch; a stored one ~0.1 us).
         self.planes_record = self._planes4
@@ -100,9 +113,11 @@ class Plan:
     # -- what the scene contains ------------------------------------------------
     @property
     def independent(self):
-        """True when no force couples particles or depends on time: each
-        particle can then be advanced on its own (time fusion)."""
-        return not any(st.couples or st.time_dependent for st in self.forces)
+        """True when no force couples particles or depends on time, and no
+        step needs the sphere-plane path or the periodic wrap: each particle
+        can then be advanced on its own (time fusion)."""
+        return (not any(st.couples or st.time_dependent for st in self.forces)
+                and self.radius is None and self.wrap is None)
 
     @property
     def has_planes(self):
@@ -148,6 +163,8 @@ class Plan:
         out += ["clear_forces"] + self.force_stages() + ["gather_accel", method.name]
         if self.planes is not None:
             out.append("planes")
+        if self.wrap is not None:
+            out.append("wrap")
         return out
 
     @property
@@ -162,6 +179,11 @@ class Plan:
             lines.append(f"  before each step: pins (hold {self.pins.size} particles)")
         detail = [st.describe() for st in self.forces]
         planes = f"planes ({self.planes.count})" if self.planes is not None else None
+        if planes and self.radius is not None:
+            planes += " against the spheres' surfaces"
+        if self.wrap is not None:
+            axes = "".join("xyz"[a] for a in range(3) if self.wrap[2][a])
+            planes = (planes + ", " if planes else "") + f"periodic wrap ({axes})"
         if self.fused_for(method):
             parts = detail + ([planes] if planes else [])
             lines.append(f"  fused {method.name}: one pass per particle over all steps: "
@@ -219,10 +241,18 @@ class Plan:
 
     def after_step(self, xs, vs, dt, drift=0.0):
         """Collisions with every plane, after each step of every method;
-        ``drift`` [s] as in ``kernels.collisions.collide_one``."""
+        ``drift`` [s] as in ``kernels.collisions.collide_one``; then the
+        periodic wrap into ``[lo, hi)`` (which changes no force: pair
+        distances use the minimum image)."""
         if self.planes is not None:
-            self._collide(xs, vs, self.inv_mass, self.planes_record, self.v_rest(dt),
-                          self.dtype.type(drift))
+            if self.radius is None:
+                self._collide(xs, vs, self.inv_mass, self.planes_record, self.v_rest(dt),
+                              self.dtype.type(drift))
+            else:
+                self._collide_r(xs, vs, self.inv_mass, self.radius, self.planes_record,
+                                self.v_rest(dt), self.dtype.type(drift))
+        if self.wrap is not None:
+            self._wrap(xs, *self.wrap)
 
     def free_run(self, xs, vs, dt, n, symplectic):
         """``n`` time-fused explicit steps of independent particles
@@ -262,13 +292,19 @@ class Plan:
         planes, in one pass (``kernels.fused.explicit_update``): the same
         operations as the method's step and :meth:`after_step`."""
         kernel = kfused.explicit_update.pick(self.n)
+        planes = self.planes_record if self.radius is None else self._no_planes
         kernel(xs[0], xs[1], xs[2], vs[0], vs[1], vs[2], a[0], a[1], a[2], self.inv_mass,
-               self.planes_record, self.v_rest(dt), self.dtype.type(dt), symplectic)
+               planes, self.v_rest(dt), self.dtype.type(dt), symplectic)
+        if self.radius is not None:  # the sphere-plane path (and the wrap): after_step's
+            self.after_step(xs, vs, dt, dt if symplectic else 0.0)
+        elif self.wrap is not None:
+            self._wrap(xs, *self.wrap)
 
     def contacts(self):
-        """The planes for contact events (:class:`Contacts`), or None."""
+        """The planes for contact events (:class:`Contacts`), or None (also
+        for spheres: their planes are applied after each accepted step)."""
         p = self.planes
-        if p is None:
+        if p is None or self.radius is not None:
             return None
         return Contacts(self.inv_mass, p.pp, p.pn, p.kr, p.mu, self.planes_record)
 

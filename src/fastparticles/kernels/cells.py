@@ -71,8 +71,9 @@ def extent(xs):
 def wrap(xs, lo, hi, periodic):
     """Wrap positions into the box on periodic axes, in place.
 
-    ``x -= L * floor((x - lo) / L)`` with ``L = hi - lo``.  Rounding may
-    leave a coordinate equal to ``hi``; the cell lists tolerate that.
+    ``x -= L * floor((x - lo) / L)`` with ``L = hi - lo``; a coordinate
+    that rounding leaves at ``hi`` (``x`` a hair below ``lo``: ``x + L``
+    rounds up) becomes ``lo``, so the result is in ``[lo, hi)``.
 
     Parameters
     ----------
@@ -86,9 +87,11 @@ def wrap(xs, lo, hi, periodic):
     for a in range(3):
         if periodic[a]:
             o = lo[a]
+            top = hi[a]
             L = hi[a] - lo[a]
             for i in prange(xs.shape[1]):
-                xs[a, i] -= L * np.floor((xs[a, i] - o) / L)
+                w = xs[a, i] - L * np.floor((xs[a, i] - o) / L)
+                xs[a, i] = o if w >= top else w
 
 
 @jit

@@ -332,3 +332,45 @@ def planes(xs, vs, inv_mass, planes, v_rest, drift):
         put_lane(X, Y, Z, VX, VY, VZ, i, x, y, z, vx, vy, vz)
         if pp.shape[0] > 1:
             corner(X, Y, Z, VX, VY, VZ, i, pp, pn)
+
+
+#: Particles per block of :func:`planes_radius` (one scratch copy of the
+#: planes per block).
+RADIUS_BLOCK = 256
+
+
+@twin
+def planes_radius(xs, vs, inv_mass, radius, planes, v_rest, drift):
+    """:func:`planes` for spheres: particle i of radius ``r_i`` meets each
+    plane with its surface, i.e. its centre meets the plane moved out by
+    ``r_i`` along its normal (``P + r_i N``); the same response otherwise.
+    A particle of radius 0 gets exactly the bits of :func:`planes`
+    (``P + 0 N = P``).  Each block of particles fills its own copy of the
+    moved plane points, so the bits do not depend on the thread count.
+
+    radius: (N,) sphere radii [m]; other arguments as :func:`planes`.
+    """
+    pp, pn, kr, mu = planes
+    X = xs[0]
+    Y = xs[1]
+    Z = xs[2]
+    VX = vs[0]
+    VY = vs[1]
+    VZ = vs[2]
+    n = xs.shape[1]
+    P = pp.shape[0]
+    for b in prange((n + RADIUS_BLOCK - 1) // RADIUS_BLOCK):
+        q = pp.copy()
+        for i in range(b * RADIUS_BLOCK, min(n, (b + 1) * RADIUS_BLOCK)):
+            if inv_mass[i] == 0:
+                continue
+            r = radius[i]
+            for p in range(P):
+                q[p, 0] = pp[p, 0] + r * pn[p, 0]
+                q[p, 1] = pp[p, 1] + r * pn[p, 1]
+                q[p, 2] = pp[p, 2] + r * pn[p, 2]
+            x, y, z, vx, vy, vz = collide_all(X[i], Y[i], Z[i], VX[i], VY[i], VZ[i],
+                                              q, pn, kr, mu, v_rest, drift)
+            put_lane(X, Y, Z, VX, VY, VZ, i, x, y, z, vx, vy, vz)
+            if P > 1:
+                corner(X, Y, Z, VX, VY, VZ, i, q, pn)
