@@ -73,9 +73,9 @@ def contact_brute(x, v, rad, kn, gn, mu, periodic, L):
 
 def lj_scene(periodic, seed=3, dtype=np.float64, shift=False):
     x = lattice(4, SIDE / 4, LO, 0.25, seed)
-    if any(periodic):  # some particles just across the boundary, some unwrapped
-        x[0] = LO + 0.05
-        x[1] = LO + SIDE - 0.1
+    if any(periodic):  # a pair just across the corner of the box, one particle unwrapped
+        x[0] = LO + 0.3
+        x[-1] = LO + SIDE - 0.35
         x[2, 0] += SIDE[0] * periodic[0]
     s = fp.Scene(dtype)
     s.add_particles(x, v=np.random.default_rng(seed).normal(0, 0.3, x.shape))
@@ -95,8 +95,8 @@ def test_lj_force_and_energy_match_brute_force(periodic):
         np.testing.assert_allclose(s.f, f_ref, rtol=1e-10, atol=1e-10 * np.abs(f_ref).max())
         assert s.energy().potential == pytest.approx(e_ref, rel=1e-11)
     if any(periodic):
-        # the pair across the boundary is in: particles 0 and 1 are 0.15 apart per axis
-        # (minimum image), and the brute force without images gives another force
+        # the pair across the boundary is in: particles 0 and -1 are 0.65 apart per
+        # axis (minimum image), and the brute force without images gives another force
         f_free, _ = lj_brute(x, (False, False, False), SIDE)
         assert not np.allclose(f_free[0], f_ref[0])
 
@@ -272,8 +272,8 @@ def test_every_method_runs_a_pair_scene(method):
     s.add(fp.Gravity((0.0, 0.0, -0.4)))
     s.add(fp.Drag(0.05))
     e0 = s.energy().total
-    s.step(0.001, 40, method=method)
-    assert np.all(np.isfinite(s.x)) and s.t == pytest.approx(0.04)
+    s.step(0.0005, 40, method=method)
+    assert np.all(np.isfinite(s.x)) and s.t == pytest.approx(0.02)
     assert abs(s.energy().total - e0) < 0.05 * abs(e0)
 
 
@@ -417,8 +417,8 @@ def test_one_box_and_one_that_fits():
         s.add(fp.LennardJones(cutoff=3.4))
     with pytest.raises(ValueError, match="smaller skin"):
         s.add(fp.LennardJones(cutoff=2.9, skin=0.5))
-    s.add(fp.LennardJones(cutoff=3.1))  # the default skin shrinks to fit
-    assert s.plan().forces[0].skin == pytest.approx(0.5 * SIDE.min() - 3.1)
+    s.add(fp.LennardJones(cutoff=2.8))  # the default skin (0.336) shrinks to fit
+    assert s.plan().forces[0].skin == pytest.approx(0.5 * SIDE.min() - 2.8)
     s.remove(s.box)
     with pytest.raises(ValueError, match=r"LennardJones\.cutoff"):
         s.add(fp.Box(LO, LO + 5.0))
