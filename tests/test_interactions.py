@@ -344,14 +344,54 @@ def test_all_in_one_cell_and_one_far_away():
     assert np.all(s.f[-1] == 0)
 
 
-def test_nan_positions_give_an_instability_error():
+@pytest.mark.parametrize("method", ["verlet", "symplectic_euler", "rk45", "implicit_euler"])
+def test_nan_positions_give_an_instability_error(method):
     s, _ = lj_scene((True, True, True), seed=2)
+    s.add_particles([[0.0, 1.0, 2.5]], radius=0.4)
+    s.add(fp.Contact(30.0, 0.2, 0.1))
+    s.add(fp.Plane((0, 0, -5.0), (0, 0, 1)))
     x = s.x.copy()
     x[5, 1] = np.nan
     s.x[...] = x
     with pytest.raises(fp.InstabilityError):
-        s.step(0.001, 30, method="verlet")
+        if method == "rk45":
+            s.run(0.03, method=method)
+        else:
+            s.step(0.001, 30, method=method)
     assert math.isnan(s.energy().potential)
+
+
+@pytest.mark.parametrize("method", fp.methods())
+def test_every_method_runs_a_sphere_pile(method):
+    # spheres dropped into a box of planes: contacts, sphere-plane path, friction
+    x = lattice(3, 0.5, np.array([0.0, 0.0, 0.3]), 0.05, 7)
+    s = fp.Scene()
+    s.add_particles(x, mass=0.05, radius=0.2)
+    s.add(fp.Gravity((0.0, 0.0, -9.81)))
+    s.add(fp.Drag(0.02))
+    for point, normal in [((0, 0, 0), (0, 0, 1)), ((-0.2, 0, 0), (1, 0, 0)),
+                          ((1.7, 0, 0), (-1, 0, 0))]:
+        s.add(fp.Plane(point, normal, restitution=0.3, friction=0.4))
+    s.add(fp.Contact(800.0, 0.6, 0.4))
+    dt = 0.3 * min(s.stable_dt("verlet"), s.stable_dt(method))
+    if method == "rk45":
+        s.run(60 * dt, method=method)
+    else:
+        s.step(dt, 60, method=method)
+    assert np.all(np.isfinite(s.x))
+    assert s.x[:, 2].min() >= 0.2 - 1e-9  # no surface below the floor
+    assert s.x[:, 0].min() >= 0.0 - 1e-9 and s.x[:, 0].max() <= 1.5 + 1e-9
+
+
+def test_float32_scene_follows_float64():
+    out = []
+    for dt in (np.float64, np.float32):
+        s, _ = lj_scene((True, False, True), seed=12, dtype=dt)
+        out.append((s.f.astype(np.float64), s.energy().potential))
+        s.step(0.002, 20, method="verlet")
+        assert s.x.dtype == dt and np.all(np.isfinite(s.x))
+    np.testing.assert_allclose(out[1][0], out[0][0], atol=1e-4 * np.abs(out[0][0]).max())
+    assert out[1][1] == pytest.approx(out[0][1], rel=1e-4)
 
 
 # -- validation ------------------------------------------------------------------------------
