@@ -463,3 +463,15 @@ def test_one_box_and_one_that_fits():
     with pytest.raises(ValueError, match=r"LennardJones\.cutoff"):
         s.add(fp.Box(LO, LO + 5.0))
     assert s.box is None and len(s.forces) == 1
+
+
+def test_radius_too_large_for_the_box_is_refused_at_add():
+    s = fp.Scene()
+    s.add_particles(lattice(2, 1.0, LO, 0.0, 0), radius=0.3)
+    s.add(fp.Box(LO, LO + SIDE, periodic=(False, True, False)))
+    s.add(fp.Contact(75.0, 0.5, 0.1))
+    with pytest.raises(ValueError, match="radius"):
+        s.add_particles([[0.0, 1.0, 3.0]], radius=1.6)  # range 3.2 > L/2 = 3
+    assert s.n == 8
+    s.add_particles([[0.0, 1.0, 3.0]], radius=1.2)
+    assert s.plan().forces[0].range == pytest.approx(2.4)

@@ -33,7 +33,9 @@ class Box(Record):
     Notes
     -----
     Immutable once made, like the force records: to change it,
-    ``scene.remove(old)`` and ``scene.add(old.replace(...))``.
+    ``scene.remove(old)`` and ``scene.add(old.replace(...))``.  The wrap
+    moves every particle, pinned ones too (a pinned particle outside the
+    box is moved by whole box lengths to its image inside, once).
     """
 
     __slots__ = ("lo", "hi", "periodic")

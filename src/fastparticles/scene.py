@@ -18,6 +18,7 @@ import numpy.typing as npt
 from . import _checks, methods
 from .box import Box
 from .forces import RECORDS
+from .forces.pairs import check_domain
 from .kernels import energy as ke
 from .model import Model
 from .methods import ParticleSystem
@@ -100,6 +101,7 @@ class Scene(Stepping):
         vel = np.zeros_like(pos) if v is None else _checks.points(v, "v", dt, n=k)
         m, inv = _checks.masses(mass, "mass", k, dt)
         rad = _checks.radii(radius, "radius", k, dt)
+        check_domain(self._model, radius_max=float(rad.max()) if k else 0.0)  # Contact's range
         model, n0 = self._model, self._model.n
         self._state.grow(pos, vel)
         model.mass = np.concatenate([model.mass, m])
@@ -111,7 +113,8 @@ class Scene(Stepping):
 
     @exclusive
     def add(self, item: Item) -> Item:
-        """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it.
+        """Add a force (Gravity, Drag, Springs, ForceField, LennardJones,
+        Contact, PairForce), a Plane or the Box; returns it.
 
         Force and plane objects are immutable, so one object may be added to
         several scenes, but only once to each (``ValueError``): add a second

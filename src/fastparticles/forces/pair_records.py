@@ -149,6 +149,11 @@ class PairForce(_PairRecord):
         Range [m], > 0.
     skin : float, optional
         Verlet skin [m] (see :class:`LennardJones`).
+
+    Notes
+    -----
+    It has no potential: ``scene.energy()`` leaves it out, and the stable
+    step estimate does not see its stiffness.
     """
 
     __slots__ = ("fn", "cutoff", "skin")

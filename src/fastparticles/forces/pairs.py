@@ -60,10 +60,11 @@ def _range_skin(records, radius_max, box_len):
     return rng, skin, False
 
 
-def check_domain(model, box=None, record=None):
+def check_domain(model, box=None, record=None, radius_max=0.0):
     """ValueError when the scene's pair range plus skin exceeds half a
     periodic length of its box (the minimum image would miss pairs); with
-    ``box`` or ``record`` the scene as it would be once that is added."""
+    ``box``, ``record`` or ``radius_max`` (of particles about to be added)
+    the scene as it would be once that is added."""
     records = [r for k in _KINDS for r in getattr(model, k.KIND)]
     if record is not None:
         records.append(record)
@@ -71,7 +72,7 @@ def check_domain(model, box=None, record=None):
     if lo is None or not any(per) or not records:
         return
     half = min(0.5 * (hi[a] - lo[a]) for a in range(3) if per[a])
-    rmax = float(model.radius.max()) if model.radius.size else 0.0
+    rmax = max(float(model.radius.max()) if model.radius.size else 0.0, radius_max)
     rng, skin, explicit = _range_skin(records, rmax, 2 * half)
     if rng + skin > half:
         top = max(records, key=lambda r: r.range(rmax))
