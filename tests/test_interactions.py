@@ -475,3 +475,27 @@ def test_radius_too_large_for_the_box_is_refused_at_add():
     assert s.n == 8
     s.add_particles([[0.0, 1.0, 3.0]], radius=1.2)
     assert s.plan().forces[0].range == pytest.approx(2.4)
+
+
+def test_rebuilt_on_displacement_and_bits_independent_of_the_skin():
+    runs = []
+    for skin in (0.05, 0.45):
+        s, _ = lj_scene((True, True, False), seed=13)
+        s.remove(s.forces[0])
+        s.add(fp.LennardJones(EPS, SIG, RC, skin=skin))
+        s.step(0.002, 150, method="verlet")
+        runs.append((s.x.tobytes(), s.v.tobytes(), s.plan().forces[0].builds))
+    assert runs[0][:2] == runs[1][:2]  # same pairs within the cutoff: same bits
+    assert runs[0][2] > runs[1][2] >= 1  # a thinner skin is rebuilt more often
+    # the rebuild rule: more than skin/2 of displacement, and only then
+    s, _ = lj_scene((False, False, False), seed=13)
+    st = s.plan().forces[0]
+    _ = s.f
+    assert st.builds == 1
+    half = 0.5 * st.skin
+    s.x[3, 0] += 0.9 * half
+    _ = s.f
+    assert st.builds == 1
+    s.x[3, 0] += 0.2 * half
+    _ = s.f
+    assert st.builds == 2
