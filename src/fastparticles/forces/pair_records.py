@@ -58,6 +58,11 @@ class LennardJones(_PairRecord):
     """
 
     __slots__ = ("epsilon", "sigma", "cutoff", "shift", "skin")
+    epsilon: float
+    sigma: float
+    cutoff: float
+    shift: bool
+    skin: float | None
     _FIELDS = ("epsilon", "sigma", "cutoff", "shift", "skin")
     KIND = "lennard_jones"
     FITS = ("epsilon", "sigma", "cutoff")
@@ -112,6 +117,10 @@ class Contact(_PairRecord):
     """
 
     __slots__ = ("stiffness", "damping", "friction", "skin")
+    stiffness: float
+    damping: float
+    friction: float
+    skin: float | None
     _FIELDS = ("stiffness", "damping", "friction", "skin")
     KIND = "contact"
     FITS = ("stiffness", "damping", "friction")
@@ -157,6 +166,9 @@ class PairForce(_PairRecord):
     """
 
     __slots__ = ("fn", "cutoff", "skin")
+    fn: CPUDispatcher
+    cutoff: float
+    skin: float | None
     _FIELDS = ("fn", "cutoff", "skin")
     KIND = "pair_forces"
     FITS = ("cutoff",)
