@@ -499,3 +499,45 @@ def test_rebuilt_on_displacement_and_bits_independent_of_the_skin():
     s.x[3, 0] += 0.2 * half
     _ = s.f
     assert st.builds == 2
+
+
+@pytest.mark.parametrize("method", ["euler", "symplectic_euler", "verlet", "rk4"])
+def test_sphere_on_planes_is_its_centre_on_moved_planes(method):
+    # a sphere of radius R against planes (P, N) has the bits of a point
+    # against the planes (P + R N, N): a wedge, so the corner path runs too
+    rng = np.random.default_rng(21)
+    x = rng.uniform(0.5, 1.5, (20, 3))
+    v = rng.normal(0, 2.0, x.shape)
+    R = rng.uniform(0.05, 0.3, len(x))
+    planes = [fp.Plane((0, 0, 0.1), (0.3, 0.1, 1.0), 0.4, 0.6),
+              fp.Plane((0.2, 0, 0), (1.0, -0.2, 0.5), 0.7, 0.2)]
+    out = []
+    for k in range(len(x)):
+        sphere, point = fp.Scene(), fp.Scene()
+        sphere.add_particles(x[k:k + 1], v=v[k:k + 1], radius=R[k])
+        point.add_particles(x[k:k + 1], v=v[k:k + 1])
+        for s in (sphere, point):
+            s.add(fp.Gravity((0.5, 0.0, -9.81)))
+        for p in planes:  # both normals renormalised from the same input: the same bits
+            q = sphere.add(fp.Plane(p.point, p.normal, p.restitution, p.friction))
+            point.add(fp.Plane(q.point + R[k] * q.normal, p.normal, p.restitution, p.friction))
+            assert np.array_equal(point.planes[-1].normal, q.normal)
+        for s in (sphere, point):
+            s.step(2e-3, 300, method=method)
+        out.append((sphere.x.tobytes() == point.x.tobytes(), sphere.v.tobytes() == point.v.tobytes()))
+    assert all(a and b for a, b in out)
+
+
+def test_free_particles_wrap_in_a_periodic_box():
+    x = np.array([[0.2, 0.3, 2.4], [5.0, 6.1, 8.0]])
+    v = np.array([[-3.0, 1.0, 0.5], [2.0, -7.0, 1.0]])
+    s = fp.Scene()
+    s.add_particles(x, v=v)
+    s.add(fp.Box(LO, LO + SIDE, periodic=(True, True, False)))
+    assert "wrap" in s.plan().stages and "periodic wrap (xy)" in str(s.plan())
+    s.step(0.01, 200, method="euler")
+    free = x + 2.0 * v
+    want = free.copy()
+    want[:, :2] = LO[:2] + np.mod(free[:, :2] - LO[:2], SIDE[:2])
+    np.testing.assert_allclose(s.x, want, atol=1e-12)
+    assert np.all(s.x[:, :2] >= LO[:2]) and np.all(s.x[:, :2] < (LO + SIDE)[:2])
