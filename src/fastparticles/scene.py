@@ -29,10 +29,11 @@ from .stepping import Stepping, exclusive
 from .trajectory import Energy
 
 if TYPE_CHECKING:
-    from .forces import Drag, ForceField, Gravity, Springs
+    from .forces import Contact, Drag, ForceField, Gravity, LennardJones, PairForce, Springs
 
     #: A force or plane record, as ``add`` and ``remove`` take and return it.
-    Item = TypeVar("Item", Gravity, Drag, Springs, ForceField, Plane)
+    Item = TypeVar("Item", Gravity, Drag, Springs, ForceField, Plane, LennardJones, Contact,
+                   PairForce, Box)
 
 __all__ = ["Scene"]
 
@@ -184,10 +185,11 @@ class Scene(Stepping):
         return item
 
     @property
-    def forces(self) -> tuple[Gravity | Drag | Springs | ForceField, ...]:
+    def forces(self) -> tuple[Gravity | Drag | Springs | ForceField | LennardJones | Contact
+                              | PairForce, ...]:
         """The force objects in the scene (Gravity, Drag, Springs,
-        ForceField), in the order added; a tuple (change it with
-        :meth:`add` and :meth:`remove`)."""
+        ForceField, LennardJones, Contact, PairForce), in the order added; a
+        tuple (change it with :meth:`add` and :meth:`remove`)."""
         return tuple(it for it in self._model.items if not isinstance(it, (Plane, Box)))
 
     @property
