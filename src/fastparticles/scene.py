@@ -356,7 +356,8 @@ class Scene(Stepping):
         return checkpoint.save(self, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], fields: Any = None) -> Self:
+    def load(cls, path: str | os.PathLike[str], fields: Any = None,
+             pair_forces: Any = None) -> Self:
         """A scene from a checkpoint; resuming it gives the same bits as the
         uninterrupted run.
 
@@ -374,6 +375,11 @@ class Scene(Stepping):
             matched by their own ``module:qualname``.  A dict key that names
             no stored field is a ``ValueError``; extra functions in a list
             are ignored.
+        pair_forces : dict, list or numba dispatcher, optional
+            The functions of the checkpoint's ``PairForce`` records, handed
+            back the same way (keyed by the pair force's index or stored
+            ``'module:qualname'``).  Radii, the Box, ``LennardJones`` and
+            ``Contact`` are data and come back by themselves.
 
         Raises
         ------
@@ -390,7 +396,7 @@ class Scene(Stepping):
         """
         from . import checkpoint
 
-        return checkpoint.load(cls, path, fields=fields)
+        return checkpoint.load(cls, path, fields=fields, pair_forces=pair_forces)
 
     def __repr__(self) -> str:
         m = self._model

@@ -9,12 +9,13 @@ import numpy as np
 from numpy.lib import format as npy_format
 
 FORMAT = "fastparticles-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: radius, the Box and the pair records (a version-1 file has none)
 
 # Each known member: (kind, shape).  Kinds: "scene" (the scene's dtype),
 # "f8", "int" (signed integers), "bool", "str".  Letters in a shape are sizes
 # that every member naming them must agree on: N particles, G gravities,
-# D drags, S spring sets, M springs, P planes, F force fields.
+# D drags, S spring sets, M springs, P planes, F force fields, B boxes (0 or 1),
+# J Lennard-Jones records, C Contact records, Q user pair forces.
 _MEMBERS = {
     "format": ("str", ()), "version": ("int", ()), "dtype": ("str", ()),
     "xs": ("scene", (3, "N")), "vs": ("scene", (3, "N")), "t": ("f8", ()),
@@ -25,7 +26,21 @@ _MEMBERS = {
     "plane_point": ("f8", ("P", 3)), "plane_normal": ("f8", ("P", 3)),
     "plane_kr": ("f8", ("P",)), "plane_mu": ("f8", ("P",)),
     "fields": ("str", ("F",)), "controller_h": ("f8", ()),
+    # Version 2: particle interactions.  A skin of NaN is "not given" (None).
+    "radius": ("scene", ("N",)),
+    "box_lo": ("f8", ("B", 3)), "box_hi": ("f8", ("B", 3)), "box_periodic": ("bool", ("B", 3)),
+    "lj_epsilon": ("f8", ("J",)), "lj_sigma": ("f8", ("J",)), "lj_cutoff": ("f8", ("J",)),
+    "lj_shift": ("bool", ("J",)), "lj_skin": ("f8", ("J",)),
+    "contact_stiffness": ("f8", ("C",)), "contact_damping": ("f8", ("C",)),
+    "contact_friction": ("f8", ("C",)), "contact_skin": ("f8", ("C",)),
+    "pair_forces": ("str", ("Q",)), "pair_cutoff": ("f8", ("Q",)), "pair_skin": ("f8", ("Q",)),
 }
+#: The first version that has a member (absent: 1); an older file is read
+#: as having none of the member's items (no radius: all 0).
+_SINCE = {name: 2 for name in ("radius", "box_lo", "box_hi", "box_periodic", "lj_epsilon",
+                               "lj_sigma", "lj_cutoff", "lj_shift", "lj_skin",
+                               "contact_stiffness", "contact_damping", "contact_friction",
+                               "contact_skin", "pair_forces", "pair_cutoff", "pair_skin")}
 _HEAD = ("format", "version", "dtype")  # read first: they say how to read the rest
 
 
@@ -151,9 +166,11 @@ def read_members(path):
                 data = {name: ar.read(name) for name in _HEAD}
                 _check_head(path, data)
                 ar.scene_dtype = np.dtype(str(data["dtype"]))
+                version = int(data["version"])
                 for name in _MEMBERS:
                     if name not in data:
-                        data[name] = ar.read(name)
+                        data[name] = (ar.read(name) if version >= _SINCE.get(name, 1)
+                                      else _absent(name, ar))
         except _Bad as exc:
             raise ValueError(str(exc)) from None
         except Exception as exc:  # noqa: BLE001 - any failure to parse untrusted bytes
@@ -161,6 +178,15 @@ def read_members(path):
                              f"directory cannot be read ({type(exc).__name__}: {exc}); it may "
                              "be truncated, corrupted or another kind of file") from None
     return data
+
+
+def _absent(name, ar):
+    """A member an older version does not have: no items (radius: 0)."""
+    kind, template = _MEMBERS[name]
+    if name == "radius":
+        return np.zeros(ar.dims["N"][0], ar.scene_dtype)
+    dt = {"f8": np.float64, "bool": bool, "str": str}[kind]
+    return np.zeros(tuple(0 if isinstance(t, str) else t for t in template), dt)
 
 
 def _check_head(path, data):

@@ -43,7 +43,38 @@ def _arrays(scene):
     }
     # The adaptive controller's next step size (NaN: none chosen yet).
     out["controller_h"] = np.float64(np.nan if st.h is None else st.h)
+    out.update(_pair_arrays(m))
     return out
+
+
+def _f8(values):
+    return np.array(values, np.float64).reshape(-1)
+
+
+def _skins(records):
+    # NaN: no skin given (the stage picks its default).
+    return _f8([np.nan if r.skin is None else r.skin for r in records])
+
+
+def _pair_arrays(m):
+    """The radii, the Box and the pair records (version 2): data only; a
+    user's pair force is stored by ``module:qualname`` and its cutoff."""
+    lj, contact, users = m.lennard_jones, m.contact, m.pair_forces
+    return {
+        "radius": m.radius,
+        "box_lo": np.array([b.lo for b in m.box], np.float64).reshape(-1, 3),
+        "box_hi": np.array([b.hi for b in m.box], np.float64).reshape(-1, 3),
+        "box_periodic": np.array([b.periodic for b in m.box], bool).reshape(-1, 3),
+        "lj_epsilon": _f8([r.epsilon for r in lj]), "lj_sigma": _f8([r.sigma for r in lj]),
+        "lj_cutoff": _f8([r.cutoff for r in lj]),
+        "lj_shift": np.array([r.shift for r in lj], bool).reshape(-1), "lj_skin": _skins(lj),
+        "contact_stiffness": _f8([r.stiffness for r in contact]),
+        "contact_damping": _f8([r.damping for r in contact]),
+        "contact_friction": _f8([r.friction for r in contact]),
+        "contact_skin": _skins(contact),
+        "pair_forces": np.array([field_ref(r.fn) for r in users], dtype=str).reshape(-1),
+        "pair_cutoff": _f8([r.cutoff for r in users]), "pair_skin": _skins(users),
+    }
 
 
 # -- saving --------------------------------------------------------------------
