@@ -259,7 +259,8 @@ def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides)
             "dtype": spec.scene["dtype"]}
     try:
         with outputs.open_writer(fmt, out, scene.n, scene.dtype, settings.record_v,
-                                 springs, meta, force, mass=scene.mass) as writer:
+                                 springs, meta, force, mass=scene.mass,
+                                 radius=scene.radius if scene.radius.any() else None) as writer:
             report = execute(scene, settings, writer, progress, spec.stem)
     except RunFailed as e:
         raise RunFailed(f"{path}: {e}") from None

@@ -39,10 +39,12 @@ from .loaded import LoadedScene, load_scene
 # The schema tables are re-exported for tests that walk every key.
 from .schema import (BLOCKS, COMMON, MAX_STEPS, SECTIONS, TOP, RunSettings, SceneFileError,
                      SceneSpec, check_table, defaults, run_settings)
-from .sizes import FALLBACK_MEMORY, memory_limit, memory_needed, size_text
+from .sizes import (FALLBACK_MEMORY, memory_limit, memory_needed, neighbors_per_particle,
+                    size_text)
 
 __all__ = ["SceneFileError", "SceneSpec", "RunSettings", "load", "loads", "build", "check",
-           "memory_needed", "memory_limit", "MAX_STEPS", "MAX_FILE_BYTES", "FALLBACK_MEMORY",
+           "memory_needed", "memory_limit", "neighbors_per_particle", "MAX_STEPS",
+           "MAX_FILE_BYTES", "FALLBACK_MEMORY",
            "KINDS", "LoadedScene", "load_scene"]
 
 #: Largest scene file read [bytes]: a path to /dev/zero or a huge file is
@@ -61,6 +63,7 @@ def _parse(text, path):
 
 
 def _sections(doc, problems):
+    from .. import _checks
     from .._checks import near, show
 
     for key in doc:
@@ -74,6 +77,12 @@ def _sections(doc, problems):
                 problems.append(f"{name}: must be a table [{name}], got {show(doc[name])}")
                 continue
             sections[name] = check_table(doc[name], schema, f"{name}.", problems)
+    box = sections.get("box", {})
+    if "lo" in box and "hi" in box:  # a cross-reference: hi > lo (the rule of fp.Box)
+        try:
+            _checks.open_box(box["lo"], box["hi"], "box")
+        except ValueError as e:
+            problems.append(f"{e}; e.g. hi = {SECTIONS['box']['hi'][2]}")
     return sections
 
 
@@ -95,7 +104,7 @@ def _blocks(doc, problems):
     return blocks
 
 
-def _sizes(blocks, dtype, base, problems):
+def _sizes(blocks, dtype, base, problems, sections):
     """Size every block; refuse a scene bigger than the memory.  Returns the
     blocks that may be read (sized, whole and within the memory)."""
     from .. import _checks
@@ -118,13 +127,18 @@ def _sizes(blocks, dtype, base, problems):
                           ", numbered across [[particles]] blocks in file order")
         except ValueError as e:
             problems.append(str(e))
-    need, limit = memory_needed(n, n_springs, dtype, read), memory_limit()
+    radii = [b["radius"] for b in blocks["particles"] if "radius" in b]
+    nbrs = neighbors_per_particle(sections.get("lennard_jones"), sections.get("contact"),
+                                  radii, n)
+    need, limit = memory_needed(n, n_springs, dtype, read, nbrs), memory_limit()
     if need <= limit:
         return [(where, b) for _, where, b in sized]
     size, where, b = max(sized, key=lambda t: t[0], default=(0, "springs", None))
     key = KINDS[b["kind"]].size_key if b is not None else ""
     problems.append(f"{where}{key}: the scene needs about {size_text(need)} of memory "
-                    f"({n} particles, {n_springs} springs; this block has {size}), more "
+                    f"({n} particles, {n_springs} springs"
+                    + (f", about {nbrs} neighbours each" if nbrs else "")
+                    + f"; this block has {size}), more "
                     f"than this machine's {size_text(limit)}; use fewer particles")
     return []
 
@@ -144,7 +158,7 @@ def loads(text, path="<scene>"):
     blocks = _blocks(doc, problems)
     dtype = np.dtype(sections.get("scene", {}).get("dtype", "float64"))
     base = os.path.dirname(os.path.abspath(path))
-    for where, b in _sizes(blocks, dtype, base, problems):
+    for where, b in _sizes(blocks, dtype, base, problems, sections):
         if b["kind"] == "file" and b["whole"]:
             files.read(b, base, where, problems)
     for b in blocks["particles"]:
@@ -154,6 +168,8 @@ def loads(text, path="<scene>"):
         raise SceneFileError(path, problems)
     return SceneSpec(path=str(path), scene=sections.get("scene", defaults("scene")), run=run,
                      gravity=sections.get("gravity"), drag=sections.get("drag"),
+                     box=sections.get("box"), lennard_jones=sections.get("lennard_jones"),
+                     contact=sections.get("contact"),
                      particles=blocks["particles"], springs=blocks["springs"],
                      planes=blocks["planes"])
 

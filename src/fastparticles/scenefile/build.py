@@ -44,8 +44,9 @@ def _particles(scene, spec, dtype, all_pairs):
         block = f"particles#{i}"
         with _keys(block, {k: k for k in b}, dtype):  # the builders' names are the keys
             parts = KINDS[b["kind"]].build(b, dtype)
-        with _keys(block, parts.keys, dtype):
-            first = scene.add_particles(parts.x, v=parts.v, mass=parts.mass)
+        with _keys(block, {**parts.keys, "radius": "radius"}, dtype):
+            first = scene.add_particles(parts.x, v=parts.v, mass=parts.mass,
+                                        radius=b["radius"])
         first = first[0] if first.size else scene.n
         for pairs, ks, kd, keys in parts.springs:
             if len(pairs):
@@ -84,6 +85,27 @@ def _others(scene, spec, dtype, all_pairs):
                             restitution=p["restitution"], friction=p["friction"]))
 
 
+def _pairs(scene, spec, dtype):
+    """The Box and the pair records ([box], [lennard_jones], [contact])."""
+    from ..box import Box
+    from ..forces import Contact, LennardJones
+
+    if spec.box is not None:
+        with _keys("box", {"Box.lo": "lo", "Box.hi": "hi", "Box.periodic": "periodic"}, dtype):
+            scene.add(Box(spec.box["lo"], spec.box["hi"], periodic=tuple(spec.box["periodic"])))
+    if spec.lennard_jones is not None:
+        t = spec.lennard_jones
+        keys = {f"LennardJones.{k}": k for k in ("epsilon", "sigma", "cutoff", "shift", "skin")}
+        with _keys("lennard_jones", keys, dtype):
+            scene.add(LennardJones(t["epsilon"], t["sigma"], t["cutoff"], shift=t["shift"],
+                                   skin=t["skin"]))
+    if spec.contact is not None:
+        t = spec.contact
+        keys = {f"Contact.{k}": k for k in ("stiffness", "damping", "friction", "skin")}
+        with _keys("contact", keys, dtype):
+            scene.add(Contact(t["stiffness"], t["damping"], t["friction"], skin=t["skin"]))
+
+
 def build(spec):
     """Build the :class:`Scene` a spec describes.
 
@@ -99,6 +121,7 @@ def build(spec):
     all_pairs = []
     try:
         _particles(scene, spec, dtype, all_pairs)
+        _pairs(scene, spec, dtype)
         _others(scene, spec, dtype, all_pairs)
     except _Refused as e:
         raise SceneFileError(spec.path, [str(e)]) from None

@@ -121,6 +121,40 @@ def _cloth(block, dtype):
     return Parts(x, v, block["mass"], {**keys, **_lattice_keys(block, dtype)}, springs, pins)
 
 
+# -- fcc: a face-centred cubic lattice with thermal velocities ---------------------------
+#: The fcc basis in units of the lattice constant (4 particles per cubic cell).
+_FCC = np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]])
+
+
+def _fcc_size(block, base, where, problems):
+    return 4 * math.prod(block["shape"]), 0, 0
+
+
+def thermal(n, mass, temperature, seed):
+    """Velocities (n, 3) [m/s] at ``temperature`` in units where k_B = 1
+    (reduced Lennard-Jones units: T in epsilon): Gaussian, seeded, with the
+    centre-of-mass velocity removed and scaled so that
+    ``sum(m v^2) / (3 (n - 1)) = temperature`` exactly (as LAMMPS's
+    ``velocity ... create`` does).  Zeros for n < 2 or temperature 0."""
+    rng = np.random.default_rng([seed, 2])  # a stream apart from box positions
+    v = rng.standard_normal((n, 3))
+    if n < 2 or temperature == 0:
+        return np.zeros((n, 3))
+    v -= v.mean(axis=0)  # equal masses: the centre of mass stays at rest
+    scale = math.sqrt(temperature * 3 * (n - 1) / (mass * float((v * v).sum())))
+    return v * scale
+
+
+def _fcc(block, dtype):
+    cells = np.stack(np.meshgrid(*[np.arange(k) for k in block["shape"]], indexing="ij"),
+                     -1).reshape(-1, 1, 3)
+    x = np.asarray(block["origin"], float) + block["spacing"] * (cells + _FCC).reshape(-1, 3)
+    T = block["temperature"]
+    v = np.asarray(block["velocity"], float) + thermal(len(x), block["mass"], T, block["seed"])
+    vkey = "temperature" if T > 0 and _fits(block["velocity"], dtype) else "velocity"
+    return Parts(x, v, block["mass"], {**_lattice_keys(block, dtype), "v": (vkey, "v")})
+
+
 # -- file -----------------------------------------------------------------------------------
 def _file(block, dtype):
     data, name = block["arrays"], repr(os.path.basename(block["path"]))
@@ -159,6 +193,13 @@ KINDS = {
         "shear_ks": (real(0.0), None, "100.0"),
         "shear_kd": (real(0.0), None, "0.1"),
     }, "shape", _cloth_size, _cloth),
+    "fcc": Kind({
+        "shape": (integers(1, 3, "integers >= 1"), REQUIRED, "[8, 8, 8]"),
+        "spacing": (real(0.0, True), REQUIRED, "1.6796"),
+        "origin": (vec3, [0.0, 0.0, 0.0], "[0.0, 0.0, 0.0]"),
+        "temperature": (real(0.0), 0.0, "1.5"),
+        "seed": (integer(0), 0, "0"),
+    }, "shape", _fcc_size, _fcc),
     "file": Kind({
         "path": (text, REQUIRED, '"start.npz"'),
         "frame": (integer(-(2 ** 62)), -1, "-1"),

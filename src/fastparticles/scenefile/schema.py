@@ -75,6 +75,10 @@ def _dtype(v, name):
 vec3 = _checks.numbers3
 text = _checks.text
 
+
+def _periodic(v, name):
+    return list(_checks.periodic_flags(v, name))
+
 # -- the schema: key -> (check, default, example); REQUIRED has no default ---
 REQUIRED = object()
 
@@ -96,6 +100,26 @@ SECTIONS = {
     },
     "gravity": {"g": (vec3, REQUIRED, "[0.0, 0.0, -9.81]")},
     "drag": {"k": (real(0.0), REQUIRED, "0.1")},
+    # Particle interactions (fastparticles.Box, LennardJones, Contact); the
+    # defaults are the records' own.  A skin left out is the stage's default.
+    "box": {
+        "lo": (vec3, REQUIRED, "[0.0, 0.0, 0.0]"),
+        "hi": (vec3, REQUIRED, "[10.0, 10.0, 10.0]"),
+        "periodic": (_periodic, [True, True, True], "[true, true, false]"),
+    },
+    "lennard_jones": {
+        "epsilon": (real(0.0, True), 1.0, "1.0"),
+        "sigma": (real(0.0, True), 1.0, "1.0"),
+        "cutoff": (real(0.0, True), 2.5, "2.5"),
+        "shift": (_checks.flag, False, "true"),
+        "skin": (real(0.0), None, "0.3"),
+    },
+    "contact": {
+        "stiffness": (real(0.0, True), REQUIRED, "1e4"),
+        "damping": (real(0.0), 0.0, "5.0"),
+        "friction": (real(0.0), 0.0, "0.5"),
+        "skin": (real(0.0), None, "0.01"),
+    },
 }
 
 #: Keys of every [[particles]] block; each kind adds its own (kinds.py).
@@ -104,6 +128,7 @@ COMMON = {
     "mass": (real(0.0, True), 1.0, "1.0"),
     "velocity": (vec3, [0.0, 0.0, 0.0], "[0.0, 0.0, -1.0]"),
     "pin": (_pin, "none", "[0, 5]"),
+    "radius": (real(0.0), 0.0, "0.05"),
 }
 
 BLOCKS = {
@@ -232,6 +257,9 @@ class SceneSpec:
     run: RunSettings
     gravity: dict | None = None
     drag: dict | None = None
+    box: dict | None = None
+    lennard_jones: dict | None = None
+    contact: dict | None = None
     particles: list = field(default_factory=list)
     springs: list = field(default_factory=list)
     planes: list = field(default_factory=list)
