@@ -25,14 +25,14 @@ def cli(*args, timeout=600):
 
 
 def test_the_promised_examples_exist():
-    assert {"rain", "cloth", "fountain", "chain"} <= set(NAMES)
+    assert {"rain", "cloth", "fountain", "chain", "granular", "lj_liquid"} <= set(NAMES)
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=NAMES)
 def test_example_is_valid(path):
     spec = scenefile.load(path)
     assert spec.scene["description"]  # says what it shows
-    assert spec.particles and spec.planes
+    assert spec.particles and (spec.planes or spec.box)  # walls, or a periodic box
 
 
 def test_examples_run_briefly_and_render(tmp_path):
