@@ -76,10 +76,12 @@ def test_resume_has_the_bits_of_the_uninterrupted_run(tmp_path, method):
     a = pair_scene()
     a.step(1e-3, 15, method=method)
     b = fp.Scene.load(a.save(tmp_path / "mid.npz"), pair_forces={0: soft})
-    a.step(1e-3, 40, method=method)
-    b.step(1e-3, 40, method=method)
+    a.step(1e-3, 300, method=method)
+    b.step(1e-3, 300, method=method)
     assert a.x.tobytes() == b.x.tobytes() and a.v.tobytes() == b.v.tobytes() and a.t == b.t
-    assert np.any(a.x != pair_scene().x)  # it moved
+    # the lists were built at other times (b's at the load), and rebuilt during the run
+    stage, = [st for st in a.plan().forces if st.name == "pairs"]
+    assert stage.builds >= 3
 
 
 def test_pair_force_not_handed_back_is_refused_with_the_fix(tmp_path):
