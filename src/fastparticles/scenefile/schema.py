@@ -250,6 +250,8 @@ class SceneSpec:
     and the number of its first particle); a ``kind = "file"`` block has
     ``arrays``, the float64 ``x`` (n, 3), ``v`` (n, 3) or None and ``mass``
     (n,) or None read from its file (their values are checked when built).
+    ``box``, ``lennard_jones`` and ``contact`` are the checked [box],
+    [lennard_jones] and [contact] tables, or None when absent.
     """
 
     path: str
