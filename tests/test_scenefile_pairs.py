@@ -175,6 +175,9 @@ def test_neighbour_estimate_closed_forms():
     assert scenefile.neighbors_per_particle(None, contact, [0.02, 0.05, 0.0], 10 ** 6) == want
     assert scenefile.neighbors_per_particle(lj, None, [], 5) == 4  # at most n - 1
     assert scenefile.neighbors_per_particle(None, contact, [0.0], 100) == 0  # no radii
+    huge = {"cutoff": 1e308, "sigma": 1e-300, "skin": None}  # overflows: n - 1, no error
+    assert scenefile.neighbors_per_particle(huge, None, [], 7) == 6
+    assert scenefile.neighbors_per_particle(None, contact, [1e-320], 7) == 6
 
 
 def test_memory_check_counts_the_neighbour_list(monkeypatch):
@@ -219,3 +222,28 @@ def test_vtk_output_without_radii_has_none(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     mesh = meshio.read(sorted((tmp_path / "points").glob("*.vtu"))[-1])
     assert "radius" not in mesh.point_data and "mass" in mesh.point_data
+
+
+# -- every pair key, every kind of bad value: a SceneFileError naming it, or a scene ------
+FUZZ = ['"x"', "0", "-1", "1.5", "true", "[]", "[1]", "[-1, 2, 3]", "{a = 1}", "1e308",
+        "nan", "inf", "1e-320", "[0, 0, nan]", "[true, false, true]", "[1e39, 0, 0]"]
+TABLES = {"box": {"lo": "[0.0, 0.0, 0.0]", "hi": "[8.0, 8.0, 8.0]"}, "lennard_jones": {},
+          "contact": {"stiffness": "50.0"}}
+GRID8 = '[[particles]]\nkind = "grid"\nshape = [2, 2, 2]\nspacing = 1.5\nradius = 0.2\n'
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("section, key", [(s, k) for s in TABLES for k in scenefile.SECTIONS[s]])
+def test_every_pair_key_with_every_bad_value(section, key, dtype):
+    for value in FUZZ:
+        text = f'[scene]\ndtype = "{dtype}"\n'
+        for name, table in TABLES.items():
+            keys = {**table, key: value} if name == section else table
+            text += f"[{name}]\n" + "".join(f"{k} = {v}\n" for k, v in keys.items())
+        try:
+            scene, _ = build(loads(text + GRID8, "fuzz.toml"))
+        except SceneFileError as e:
+            assert all(p.startswith("fuzz.toml: ") and "not valid TOML" not in p
+                       for p in str(e).splitlines()), str(e)
+            continue
+        assert np.isfinite(scene.x).all() and scene.n == 8 and scene.box is not None

@@ -75,14 +75,19 @@ def neighbors_per_particle(lennard_jones=None, contact=None, radii=(), n=0):
     if not ranges:
         return 0
     skins = [t["skin"] for t in (lennard_jones, contact) if t is not None and t["skin"] is not None]
-    reach = max(ranges) + (max(skins) if skins else SKIN_FRACTION * max(ranges))
-    count = 0.0
-    if contact is not None and positive:
-        r = min(positive)
-        count = max(count, _KEPLER * ((reach + r) / r) ** 3)
-    if lennard_jones is not None:
-        count = max(count, _LJ_DENSITY * 4.0 / 3.0 * math.pi * (reach / lennard_jones["sigma"]) ** 3)
-    return min(max(n - 1, 0), math.ceil(count)) if math.isfinite(count) else max(n - 1, 0)
+    most = max(n - 1, 0)
+    try:  # 1e308 m of cutoff, or a radius of 1e-320 m: more than n - 1, not an error
+        reach = max(ranges) + (max(skins) if skins else SKIN_FRACTION * max(ranges))
+        count = 0.0
+        if contact is not None and positive:
+            r = min(positive)
+            count = max(count, _KEPLER * ((reach + r) / r) ** 3)
+        if lennard_jones is not None:
+            count = max(count, _LJ_DENSITY * 4.0 / 3.0 * math.pi
+                        * (reach / lennard_jones["sigma"]) ** 3)
+    except OverflowError:
+        return most
+    return min(most, math.ceil(count)) if math.isfinite(count) else most
 
 
 def memory_needed(particles, springs=0, dtype=np.float64, read=0, neighbors=0):
