@@ -59,14 +59,16 @@ def test_every_pair_key_reaches_the_scene():
 def test_defaults_are_the_records_defaults():
     spec = loads('[box]\nlo = [0, 0, 0]\nhi = [9, 9, 9]\n[lennard_jones]\n'
                  '[contact]\nstiffness = 10.0\n'
-                 '[[particles]]\nkind = "grid"\nshape = [2, 2, 2]\nspacing = 1.2\n')
+                 '[[particles]]\nkind = "grid"\nshape = [2, 2, 2]\nspacing = 1.2\n'
+                 '[[particles]]\nkind = "grid"\nshape = [1, 1, 1]\nspacing = 1.0\n'
+                 'origin = [5.0, 5.0, 5.0]\nradius = 0.1\n')
     scene, _ = build(spec)
     ref = fp.LennardJones()
     lj, = [f for f in scene.forces if isinstance(f, fp.LennardJones)]
     assert repr(lj) == repr(ref) and lj.skin is None
     c, = [f for f in scene.forces if isinstance(f, fp.Contact)]
     assert repr(c) == repr(fp.Contact(10.0)) and scene.box.periodic == (True, True, True)
-    assert not np.any(scene.radius)
+    assert not np.any(scene.radius[:8]) and scene.radius[8] == 0.1  # default 0: a point
 
 
 def problems(text):
@@ -104,6 +106,14 @@ BAD = [
     ('[scene]\ndtype = "float32"\n[contact]\nstiffness = 1e39\n',
      "contact.stiffness: cannot build: Contact.stiffness:"),
 ]
+
+
+def test_contact_without_any_radius_is_refused():
+    grid = '[[particles]]\nkind = "grid"\nshape = [2, 1, 1]\nspacing = 1.0\n'
+    found = problems("[contact]\nstiffness = 30.0\n" + grid)
+    assert any(p.startswith("contact: no [[particles]] block has a radius > 0") for p in found)
+    scene, _ = build(loads("[contact]\nstiffness = 30.0\n" + grid + "radius = 0.25\n"))
+    assert scene.radius.tolist() == [0.25, 0.25]
 
 
 @pytest.mark.parametrize("text, want", BAD, ids=[w.split(":")[0] + str(i)

@@ -143,6 +143,14 @@ def _sizes(blocks, dtype, base, problems, sections):
     return []
 
 
+def _contact_needs_radii(sections, blocks, problems):
+    """[contact] acts only on spheres: without a radius it would silently do nothing."""
+    parts = blocks["particles"]
+    if "contact" in sections and parts and all(b.get("radius", 1.0) == 0 for b in parts):
+        problems.append("contact: no [[particles]] block has a radius > 0, so no two particles "
+                        "can touch; add e.g. radius = 0.05 to a block, or delete [contact]")
+
+
 def loads(text, path="<scene>"):
     """Check a scene file's text; returns a :class:`SceneSpec`.
 
@@ -156,6 +164,7 @@ def loads(text, path="<scene>"):
     sections = _sections(doc, problems)
     run = run_settings(doc, sections.get("run", {}), problems)
     blocks = _blocks(doc, problems)
+    _contact_needs_radii(sections, blocks, problems)
     dtype = np.dtype(sections.get("scene", {}).get("dtype", "float64"))
     base = os.path.dirname(os.path.abspath(path))
     for where, b in _sizes(blocks, dtype, base, problems, sections):
