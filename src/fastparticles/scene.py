@@ -16,7 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _checks, methods
+from .box import Box
 from .forces import RECORDS
+from .forces.pairs import check_domain
 from .kernels import energy as ke
 from .model import Model
 from .methods import ParticleSystem
@@ -27,10 +29,11 @@ from .stepping import Stepping, exclusive
 from .trajectory import Energy
 
 if TYPE_CHECKING:
-    from .forces import Drag, ForceField, Gravity, Springs
+    from .forces import Contact, Drag, ForceField, Gravity, LennardJones, PairForce, Springs
 
     #: A force or plane record, as ``add`` and ``remove`` take and return it.
-    Item = TypeVar("Item", Gravity, Drag, Springs, ForceField, Plane)
+    Item = TypeVar("Item", Gravity, Drag, Springs, ForceField, Plane, LennardJones, Contact,
+                   PairForce, Box)
 
 __all__ = ["Scene"]
 
@@ -47,7 +50,7 @@ def _read_only(a):
 
 
 #: What ``add`` accepts: every force kind's record, and planes.
-_ADDABLE = RECORDS + (Plane,)
+_ADDABLE = RECORDS + (Plane, Box)
 
 
 class Scene(Stepping):
@@ -77,7 +80,8 @@ class Scene(Stepping):
     # -- building ------------------------------------------------------------
     @exclusive
     def add_particles(self, x: npt.ArrayLike, v: npt.ArrayLike | None = None,
-                      mass: npt.ArrayLike = 1.0) -> npt.NDArray[np.int64]:
+                      mass: npt.ArrayLike = 1.0,
+                      radius: npt.ArrayLike = 0.0) -> npt.NDArray[np.int64]:
         """Add particles; returns their indices (int64 array).
 
         Parameters
@@ -88,24 +92,31 @@ class Scene(Stepping):
             Velocities [m/s], finite; zeros by default.
         mass : float or array_like, shape (k,)
             Masses [kg], finite and > 0 with ``1/mass`` finite in the dtype.
+        radius : float or array_like, shape (k,)
+            Sphere radii [m], finite and >= 0 (``Contact`` pairs touch at
+            ``r_i + r_j``; planes stop the surface, not the centre); 0: a point.
         """
         dt = self._dtype
         pos = _checks.points(x, "x", dt)
         k = pos.shape[0]
         vel = np.zeros_like(pos) if v is None else _checks.points(v, "v", dt, n=k)
         m, inv = _checks.masses(mass, "mass", k, dt)
+        rad = _checks.radii(radius, "radius", k, dt)
+        check_domain(self._model, radius_max=float(rad.max()) if k else 0.0)  # Contact's range
         model, n0 = self._model, self._model.n
         self._state.grow(pos, vel)
         # The first particles need no copy (a concatenation would hold both).
         model.mass = np.concatenate([model.mass, m]) if n0 else m
         model.inv_mass = np.concatenate([model.inv_mass, inv]) if n0 else inv
         model.pinned = np.concatenate([model.pinned, np.zeros(k, bool)])
+        model.radius = np.concatenate([model.radius, rad])
         self._changed()
         return np.arange(n0, n0 + k, dtype=np.int64)
 
     @exclusive
     def add(self, item: Item) -> Item:
-        """Add a force (Gravity, Drag, Springs, ForceField) or a Plane; returns it.
+        """Add a force (Gravity, Drag, Springs, ForceField, LennardJones,
+        Contact, PairForce), a Plane or the Box; returns it.
 
         Force and plane objects are immutable, so one object may be added to
         several scenes, but only once to each (``ValueError``): add a second
@@ -122,6 +133,9 @@ class Scene(Stepping):
                              "once, so that remove(item) is unambiguous); to add it twice, "
                              "add a copy: scene.add(item.replace())")
         self._check_fits(item)
+        check = getattr(item, "check_model", None)  # the domain rules (Box, pair forces)
+        if check is not None:
+            check(model)
         getattr(model, item.KIND).append(item.entry(model.n, self._state.xs))
         model.items.append(item)
         self._changed()
@@ -172,16 +186,22 @@ class Scene(Stepping):
         return item
 
     @property
-    def forces(self) -> tuple[Gravity | Drag | Springs | ForceField, ...]:
+    def forces(self) -> tuple[Gravity | Drag | Springs | ForceField | LennardJones | Contact
+                              | PairForce, ...]:
         """The force objects in the scene (Gravity, Drag, Springs,
-        ForceField), in the order added; a tuple (change it with
-        :meth:`add` and :meth:`remove`)."""
-        return tuple(it for it in self._model.items if not isinstance(it, Plane))
+        ForceField, LennardJones, Contact, PairForce), in the order added; a
+        tuple (change it with :meth:`add` and :meth:`remove`)."""
+        return tuple(it for it in self._model.items if not isinstance(it, (Plane, Box)))
 
     @property
     def planes(self) -> tuple[Plane, ...]:
         """The Plane objects in the scene, in the order added; a tuple."""
         return tuple(it for it in self._model.items if isinstance(it, Plane))
+
+    @property
+    def box(self) -> Box | None:
+        """The scene's :class:`~fastparticles.box.Box`, or None."""
+        return self._model.box[0] if self._model.box else None
 
     def _check_fits(self, item):
         # A float64 parameter that is finite may still overflow a float32 scene.
@@ -264,6 +284,11 @@ class Scene(Stepping):
         return _read_only(self._model.inv_mass)
 
     @property
+    def radius(self) -> npt.NDArray[np.floating[Any]]:
+        """Sphere radii [m], (N,) read-only view."""
+        return _read_only(self._model.radius)
+
+    @property
     def pinned(self) -> npt.NDArray[np.intp]:
         """Indices of pinned particles."""
         return np.flatnonzero(self._model.pinned)
@@ -295,7 +320,8 @@ class Scene(Stepping):
         return ParticleSystem(self.plan(), self._state.f)
 
     def energy(self) -> Energy:
-        """Kinetic, potential (gravity + springs) and total energy [J]."""
+        """Kinetic, potential (gravity, springs, Lennard-Jones pairs, the
+        contact springs) and total energy [J]."""
         st = self._state
         kin = ke.kinetic(st.vs, self._model.mass)
         pot = self.plan().potential_energy(st.xs)
@@ -331,7 +357,8 @@ class Scene(Stepping):
         return checkpoint.save(self, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], fields: Any = None) -> Self:
+    def load(cls, path: str | os.PathLike[str], fields: Any = None,
+             pair_forces: Any = None) -> Self:
         """A scene from a checkpoint; resuming it gives the same bits as the
         uninterrupted run.
 
@@ -349,6 +376,11 @@ class Scene(Stepping):
             matched by their own ``module:qualname``.  A dict key that names
             no stored field is a ``ValueError``; extra functions in a list
             are ignored.
+        pair_forces : dict, list or numba dispatcher, optional
+            The functions of the checkpoint's ``PairForce`` records, handed
+            back the same way (keyed by the pair force's index or stored
+            ``'module:qualname'``).  Radii, the Box, ``LennardJones`` and
+            ``Contact`` are data and come back by themselves.
 
         Raises
         ------
@@ -365,7 +397,7 @@ class Scene(Stepping):
         """
         from . import checkpoint
 
-        return checkpoint.load(cls, path, fields=fields)
+        return checkpoint.load(cls, path, fields=fields, pair_forces=pair_forces)
 
     def __repr__(self) -> str:
         m = self._model
