@@ -47,6 +47,8 @@ CONTROLLED = ("NUMBA_THREADING_LAYER", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT",
 CONFIGS = {
     "omp spin": {"NUMBA_THREADING_LAYER": "omp", "GOMP_SPINCOUNT": "300000"},
     "omp passive": {"NUMBA_THREADING_LAYER": "omp", "OMP_WAIT_POLICY": "PASSIVE"},
+    "omp spin 10k": {"NUMBA_THREADING_LAYER": "omp", "GOMP_SPINCOUNT": "10000"},
+    "omp spin 30k": {"NUMBA_THREADING_LAYER": "omp", "GOMP_SPINCOUNT": "30000"},
     "workqueue": {"NUMBA_THREADING_LAYER": "workqueue"},
 }
 BUSY = 2           # busy-loop processes of the loaded sweep

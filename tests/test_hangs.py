@@ -438,3 +438,40 @@ def test_one_scene_from_two_threads_at_once_is_refused_not_corrupted():
     assert refused, "the concurrent calls were never refused"
     assert s.t == pytest.approx(1e-4 * (ran["a"] + ran["b"]), rel=1e-12)
     s.step(1e-4, n=2, method="verlet")  # free again afterwards
+
+
+@numba.njit(cache=False)
+def _swirl(x, t):
+    # A rotation about z at 0.7 rad/s (closed form: |x| is kept).
+    return (-0.7 * x[1], 0.7 * x[0], 0.0)
+
+
+def test_one_tracers_from_two_threads_at_once_is_refused_not_corrupted():
+    # Tracers had no one-call lock: two threads stepping one Tracers could
+    # lose steps as a Scene did.  A second concurrent call is refused.
+    tr = fp.Tracers(np.random.default_rng(3).random((20000, 3)), _swirl)
+    tr.step(1e-3, n=1, method="rk4")  # compiled before the race
+    ran = {"a": 1, "b": 0}
+    refused = []
+
+    def long_call():
+        while True:  # until this thread's call is the one that runs
+            try:
+                tr.step(1e-3, n=300, method="rk4")
+            except RuntimeError:
+                continue
+            ran["a"] += 300
+            return
+
+    a = threading.Thread(target=long_call)
+    a.start()
+    while a.is_alive():
+        try:
+            tr.step(1e-3, n=2, method="rk4")
+            ran["b"] += 2
+        except RuntimeError as e:
+            assert "Tracers is in use by another call" in str(e)
+            refused.append(e)
+    a.join()
+    assert refused, "the concurrent calls were never refused"
+    assert tr.t == pytest.approx(1e-3 * (ran["a"] + ran["b"]), rel=1e-12)

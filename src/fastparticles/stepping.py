@@ -49,11 +49,12 @@ def exclusive(fn: Callable[Concatenate[_S, _P], _R]) -> Callable[Concatenate[_S,
     def call(self: _S, *args: _P.args, **kwargs: _P.kwargs) -> _R:
         busy = self._busy
         if not busy.acquire(blocking=False):
+            kind = type(self).__name__
             raise RuntimeError(
-                f"{type(self).__name__}.{fn.__name__}: the scene is in use by another call "
+                f"{kind}.{fn.__name__}: the {kind} is in use by another call "
                 "(another Python thread, or a force field calling back into the scene); "
-                "step or change a scene from one thread at a time, or give each thread "
-                "its own scene")
+                "step or change it from one thread at a time, or give each thread "
+                "its own")
         try:
             return fn(self, *args, **kwargs)
         finally:

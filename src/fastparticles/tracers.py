@@ -9,6 +9,7 @@ field.  Tracers are stepped by the scene's methods (``euler``,
 
 from __future__ import annotations
 
+import threading
 from typing import Any, Self
 
 import numpy as np
@@ -18,6 +19,7 @@ from numba.core.registry import CPUDispatcher
 from . import _checks, methods
 from .kernels import flow
 from .state import State
+from .stepping import exclusive
 from .trajectory import Trajectory
 
 __all__ = ["Tracers"]
@@ -100,6 +102,7 @@ class Tracers:
         self._state.xs[...] = x.T
         self._state.t = _checks.scalar(t0, "t0")
         self._system = FieldSystem(field, x.shape[0], dt)
+        self._busy = threading.Lock()  # one call at a time (stepping.exclusive)
 
     @staticmethod
     def _probe(field, dt):
@@ -135,6 +138,7 @@ class Tracers:
         integ.check_system(self._system)
         return integ
 
+    @exclusive
     def step(self, dt: float, n: int = 1, method: str = "rk4", rtol: float = 1e-6,
              atol: float = 1e-9, max_steps: int = methods.MAX_STEPS) -> Self:
         """Advance ``n`` steps of ``dt`` [s]; ``rk45`` instead steps adaptively
@@ -161,6 +165,7 @@ class Tracers:
             integ.advance(self._system, self._state, dt, n)
         return self
 
+    @exclusive
     def run(self, t_end: float, dt: float = 1e-2, method: str = "rk4",
             record_every: int | None = None, rtol: float = 1e-6, atol: float = 1e-9,
             max_steps: int = methods.MAX_STEPS) -> Trajectory:

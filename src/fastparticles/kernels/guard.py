@@ -12,6 +12,8 @@ for any thread count.  The per-block results go to ``out`` (one row per
 block, written only by that block's iteration) and are combined serially.
 """
 
+import numpy as np
+
 from .._jit import jit, prange, twin
 from .fused import explicit_free as _free
 
@@ -37,10 +39,48 @@ def _combine(out, nb):
     return mx, mv, bad
 
 
+#: |x| as a bit pattern: the sign bit masked off.  For IEEE floats the
+#: pattern of |x| grows with |x|, and inf's pattern is below every NaN's, so
+#: an integer maximum finds max|x| and whether anything is non-finite.
+_MASK64 = np.uint64(0x7FFFFFFFFFFFFFFF)
+_INF64 = np.uint64(0x7FF0000000000000)
+_MASK32 = np.uint32(0x7FFFFFFF)
+_INF32 = np.uint32(0x7F800000)
+
+
 @jit
-def _scan_rows(X, Y, Z, VX, VY, VZ):
-    """:func:`scan` of one slice, as (N,) rows (range(0, n) over row views so
-    that LLVM vectorises, as in ``kernels.fused``)."""
+def _umax(B, mask):
+    # m has B's type (mask ^ mask): an int64 start would turn the uint maximum
+    # into float64 arithmetic.
+    m = mask ^ mask
+    for i in range(B.shape[0]):
+        m = max(m, B[i] & mask)
+    return m
+
+
+@jit
+def _bits(X):
+    """(max |x| bit pattern, inf's pattern) of a float row, both uint64."""
+    if X.itemsize == 8:
+        return np.uint64(_umax(X.view(np.uint64), _MASK64)), _INF64
+    return np.uint64(_umax(X.view(np.uint32), _MASK32)), np.uint64(_INF32)
+
+
+@jit
+def _float(m, like):
+    """The float of ``like``'s dtype whose bit pattern is ``m``, as float64."""
+    if like.itemsize == 8:
+        b = np.empty(1, np.uint64)
+        b[0] = m
+        return np.float64(b.view(np.float64)[0])
+    b32 = np.empty(1, np.uint32)
+    b32[0] = np.uint32(m)
+    return np.float64(b32.view(np.float32)[0])
+
+
+@jit
+def _scan_rows_exact(X, Y, Z, VX, VY, VZ):
+    """:func:`_scan_rows` of a slice holding a NaN or inf (the slow path)."""
     mx = 0.0
     mv = 0.0
     bad = 0
@@ -54,6 +94,25 @@ def _scan_rows(X, Y, Z, VX, VY, VZ):
         mx = ax if ax > mx else mx
         mv = av if av > mv else mv
     return mx, mv, bad
+
+
+@jit
+def _scan_rows(X, Y, Z, VX, VY, VZ):
+    """:func:`scan` of one slice, as (N,) rows (range(0, n) over row views so
+    that LLVM vectorises, as in ``kernels.fused``).
+
+    The maxima are integer maxima of the |x| bit patterns, which vectorise
+    (a float maximum does not without fastmath, which would make the NaN test
+    lie): one pass per row, about 5x faster than a float loop.  A slice whose
+    maximum pattern is inf's or above holds a NaN or inf, and is scanned again
+    by the exact float loop, which counts the bad particles.
+    """
+    mx, inf = _bits(X)
+    mx = max(mx, _bits(Y)[0], _bits(Z)[0])
+    mv = max(_bits(VX)[0], _bits(VY)[0], _bits(VZ)[0])
+    if mx >= inf or mv >= inf:
+        return _scan_rows_exact(X, Y, Z, VX, VY, VZ)
+    return _float(mx, X), _float(mv, X), 0
 
 
 @jit
