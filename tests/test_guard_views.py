@@ -87,3 +87,28 @@ def test_finite_value_written_into_view_same_bits_as_setter(method):
     for s in (a, b):
         s.step(1e-3, n=40, method=method)
     assert same_bits(a, snap(b))
+
+
+@pytest.mark.parametrize("method", EULERS)
+def test_nan_written_between_short_calls_is_seen_within_check_every(method):
+    # Calls of fewer than guard.SHORT_CALL steps skip the start scan while
+    # fewer than check_every steps have passed since the last one (a scan per
+    # one-step call would cost 40% of the step): a NaN written into a view is
+    # then seen within check_every steps, at one consistent step.
+    from fastparticles.guard import SHORT_CALL
+    every = 37  # not the default check_every (100)
+    s = rain()
+    s.step(1e-3, n=20, method=method, check_every=every)  # scanned: a long call
+    s.v[650] = (np.nan, 0.0, 0.0)
+    calls = 0
+    with pytest.raises(fp.InstabilityError, match="non-finite") as err:
+        while calls < 10 * every:
+            s.step(1e-3, n=SHORT_CALL - 1, method=method, check_every=every)
+            calls += 1
+    steps = calls * (SHORT_CALL - 1)
+    assert steps <= every  # seen within check_every steps of the write
+    # The refused call left the scene at its start: every particle at the
+    # same step, t counts the steps that were taken.
+    assert s.t == pytest.approx(1e-3 * (20 + steps), rel=1e-12)
+    assert err.value.particle == 650
+    assert np.isfinite(s.x[:650]).all() and np.isfinite(s.x[651:]).all()

@@ -26,6 +26,9 @@ __all__ = ["Guard", "CHECK_EVERY", "GROWTH"]
 CHECK_EVERY = 100
 #: Growth factor over the call's reference scale that counts as a blow-up.
 GROWTH = 1e6
+#: A time-fused call of fewer steps skips its start scan while fewer than its
+#: ``check_every`` steps have passed since the last scan (``free_begin``).
+SHORT_CALL = 8
 
 
 class Guard:
@@ -155,17 +158,20 @@ class Guard:
         n = st.xs.shape[1]
         self.good, self.t_good, self.h_good = self.steps, st.t, st.h
         if self.vlim is None and (st.scan_max is None or self.steps == 0):
-            # A read-only scan (no snapshot memory) to learn the maxima, at
-            # the start of every call: values written into the scene.x /
-            # scene.v views since the last call (NaN, or finite but absurd)
-            # reach no setter, so the bounds carried in State.scan_max cannot
-            # be trusted across calls.  Within a call no one writes between
-            # chunks.  A bad start takes the guarded path, which puts the
-            # state back and raises.  (Folding this scan into the plain
-            # kernel cannot work: its blocks are stepped before the last
-            # block is read, and there is no snapshot to go back to.)
-            xmax, vmax, bad = self._scan(st.xs, st.vs, self.out)
-            st.scan_max = None if bad else (xmax, vmax)
+            if st.scan_max is None or not self._short(c):
+                # A read-only scan (no snapshot memory) to learn the maxima,
+                # at the start of a call: values written into the scene.x /
+                # scene.v views since the last call (NaN, or finite but
+                # absurd) reach no setter, so the bounds carried in
+                # State.scan_max cannot be trusted across calls.  Within a
+                # call no one writes between chunks.  A bad start takes the
+                # guarded path, which puts the state back and raises.
+                # (Folding this scan into the plain kernel cannot work: its
+                # blocks are stepped before the last block is read, and there
+                # is no snapshot to go back to.)
+                xmax, vmax, bad = self._scan(st.xs, st.vs, self.out)
+                st.scan_max = None if bad else (xmax, vmax)
+                st.unscanned = 0
         bounds = self._bounds_if_safe(c) if self.vlim is None else None
         if bounds is not None:
             self._bounds = bounds
@@ -175,9 +181,21 @@ class Guard:
         return (sx, sv, self.state.work("guard.out0", (ns, 3), np.float64),
                 self.state.work("guard.out1", (ns, 3), np.float64), self.SLICE)
 
+    def _short(self, c):
+        """Whether this call may skip its start scan: it has fewer than
+        ``SHORT_CALL`` steps and, with them, fewer than ``every`` steps pass
+        since the last scan.  A scan costs about 6/14 of one fused step (it
+        reads x and v; a step reads x, v, m, 1/m and writes x, v), so a scan
+        per call of one step would make per-step calls 1.4x slower; skipped,
+        values written into the views between short calls are still seen
+        within ``every`` steps, the cadence of the checks inside a call."""
+        calls_steps = round(self.span / self.dt)
+        return calls_steps < SHORT_CALL and self.state.unscanned + c <= self.every
+
     def free_plain_done(self, c):
         """``c`` plain fused steps were taken (``free_begin`` said safe)."""
         self.state.scan_max = self._bounds
+        self.state.unscanned += c
         self.steps += c
         self.since = 0
 
@@ -188,6 +206,7 @@ class Guard:
         mx0, mv0, bad0, mx1, mv1, bad1 = result
         st = self.state
         st.scan_max = None if bad1 else (mx1, mv1)
+        st.unscanned = 0
         if self.vlim is None:
             if bad0:  # the start was bad: put it back before saying so
                 st.xs[...] = self.sx

@@ -31,6 +31,9 @@ class State:
         #: None; cleared whenever x or v are set, so that a fused call can
         #: tell it cannot blow up (``guard.Guard.free_begin``).
         self.scan_max = None
+        #: Time-fused steps taken since the last scan (short calls may skip
+        #: their start scan, ``guard.Guard.free_begin``).
+        self.unscanned = 0
         #: Per-run data of the methods (e.g. Verlet's reusable force,
         #: implicit Euler's last CG statistics): on the state, not on the
         #: registry's shared method instances, so scenes stepped from two
