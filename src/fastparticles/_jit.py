@@ -208,6 +208,15 @@ def jit(fn):
     return numba.njit(**OPTIONS)(_clone(fn, ""))
 
 
+def inline(fn):
+    """A per-element helper that takes arrays, inlined by Numba into its
+    callers' IR (``inline="always"``).  A helper called once per particle
+    with array arguments is otherwise a real call, with reference counting
+    of every array argument at each call: ``kernels.implicit``'s PCG ran
+    2.5x slower that way than with the same loops written inline."""
+    return numba.njit(inline="always", **OPTIONS)(_clone(fn, ""))
+
+
 class Twin:
     """A kernel compiled twice from one source: serial and ``parallel=True``.
 

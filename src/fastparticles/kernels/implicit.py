@@ -19,7 +19,7 @@ Pinned particles (``inv_mass = 0``) are filtered out of the residual and the
 search direction (the paper's modified PCG), so their ``dv`` stays 0.
 """
 
-from .._jit import jit, prange, twin
+from .._jit import inline, jit, prange, twin
 from ._lanes import csr_gather, dot3, dot_f64, spring_diff
 
 
@@ -91,7 +91,7 @@ def _jacobi_diag(i, diag0, ptr, spring, ks, kd, u, c, h, h2):
     return d0, d1, d2
 
 
-@jit
+@inline
 def _start(i, mass, inv_mass, kdrag, h, h2, f0, ks, kd, u, c, ptr, spring, sign, dv, r, p, z,
            dinv, w):
     """Particle i's start of the PCG: ``dv = 0``, the residual
