@@ -309,3 +309,23 @@ def test_sigint_to_the_batch_process_alone_stops_its_workers(tmp_path):
     left = os.listdir(out)  # no partial, no output, no lock of a scene
     assert not [n for n in left if ".partial-" in n or n.startswith(("p.", "q.", ".p.", ".q."))], \
         left
+
+
+def test_force_never_replaces_a_file_another_scene_of_the_batch_reads(scenes, tmp_path):
+    # reader.toml starts from a.npz, an output of an earlier batch: a --force
+    # rerun of a.toml into the same place would replace it while reader.toml
+    # reads it.  a.toml is refused with a message naming the reader; the
+    # reader runs; a.npz keeps its bytes.
+    out = tmp_path / "out"
+    r = cli("batch", scenes / "a.toml", "--out", out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    before = (out / "a.npz").read_bytes()
+    reader = scenes / "reader.toml"
+    reader.write_text(f'[run]\nsteps = 4\ndt = 0.002\n[[particles]]\nkind = "file"\n'
+                      f'path = "{out / "a.npz"}"\nframe = 2\n')
+    r = cli("batch", scenes / "a.toml", reader, "--out", out, "--force")
+    assert r.returncode == 1, r.stdout + r.stderr
+    lines = {ln.split()[0]: ln for ln in r.stdout.splitlines()[1:]}
+    assert "failed" in lines["a.toml"] and "reader.toml reads this file" in lines["a.toml"]
+    assert lines["reader.toml"].split()[1] == "ok"
+    assert (out / "a.npz").read_bytes() == before

@@ -107,7 +107,7 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
         s, ps = next(iter(dup.items()))
         raise ValueError(f"scene files {', '.join(ps)} would all write {s}{outputs.FORMATS[fmt]}"
                          "; rename one or run them in separate batches")
-    jobs, done = [], []
+    jobs, done, specs = [], [], []
     for p in paths:
         job = Job(os.path.abspath(p), os.path.abspath(
             outputs.output_path(out_dir, os.path.splitext(os.path.basename(p))[0], fmt)),
@@ -124,8 +124,12 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
         except ValueError as e:
             done.append(_result(job, "invalid", str(e)))
             continue
+        specs.append((job, spec))
+    read = [(path, spec.path) for _, spec in specs for path in runner.inputs(spec)]
+    for job, spec in specs:
         try:  # something in the way that even --force does not replace
             runner.check_not_input(job.out, spec)
+            _check_not_read(job.out, read)
             outputs.check_target(job.out, fmt, force=True)
         except outputs.OutputRefused as e:
             done.append(_result(job, "failed", str(e)))
@@ -135,6 +139,22 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
             continue
         jobs.append(job)
     return jobs, done
+
+
+def _check_not_read(out, read):
+    """Refuse an output that another scene of the batch reads (its scene file
+    or a referenced file): the scenes run at once, so one would replace the
+    file while another reads it, or read a half-run result."""
+    real = os.path.realpath(out)
+    for path, scene in read:
+        try:
+            same = os.path.samefile(out, path)
+        except (OSError, ValueError):
+            same = real == os.path.realpath(path)
+        if same:
+            raise outputs.OutputRefused(
+                f"{out}: {scene} reads this file ({path}); the batch would replace it while "
+                "that scene runs: use another output directory, or copy the file first")
 
 
 def _exit_when_orphaned(parent):
