@@ -329,3 +329,38 @@ def test_force_never_replaces_a_file_another_scene_of_the_batch_reads(scenes, tm
     assert "failed" in lines["a.toml"] and "reader.toml reads this file" in lines["a.toml"]
     assert lines["reader.toml"].split()[1] == "ok"
     assert (out / "a.npz").read_bytes() == before
+
+
+@pytest.mark.slow
+def test_interrupting_a_dask_batch_stops_its_running_scenes(tmp_path, dask_cluster):
+    # Ctrl-C in a Dask batch used to close the client only: the running
+    # scenes went on on the workers and committed their outputs later.  Now
+    # they stop within a chunk of steps, leave no partial, lock or output,
+    # and the workers are free for the next batch.
+    import signal
+    d, out = tmp_path / "scenes", tmp_path / "out"
+    d.mkdir()
+    for i, name in enumerate(("p.toml", "q.toml")):
+        (d / name).write_text(LONG.format(seed=i + 4))
+    proc = subprocess.Popen([sys.executable, "-m", "fastparticles.cli", "batch", d / "p.toml",
+                             d / "q.toml", "--out", out, "--scheduler", dask_cluster],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        wait_for(lambda: out.is_dir() and len([n for n in os.listdir(out)
+                                                if ".partial-" in n]) == 2, 240,
+                 "both scenes to start writing on the workers")
+        os.kill(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    left = os.listdir(out)
+    assert not [n for n in left if ".partial-" in n or n.startswith(("p.", "q.", ".p.", ".q."))], \
+        left
+    # The workers took the next batch (a stopped scene does not hold one).
+    r = cli("batch", d / "p.toml", "--out", tmp_path / "again", "--scheduler", dask_cluster,
+            "--steps", 20, timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr

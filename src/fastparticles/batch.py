@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -260,13 +261,55 @@ def _pids(ex):
     return set(getattr(ex, "_processes", None) or ())
 
 
-def _dask_task(fn, job, dask_threads_per_host):
+def _dask_task(fn, job, dask_threads_per_host, stop=None):
     from distributed import get_worker
     from distributed.comm import get_address_host
 
     worker = get_worker()
     busy = dask_threads_per_host.get(get_address_host(worker.address), worker.state.nthreads)
-    return fn(job, max(1, cores() // max(1, busy)))
+    if stop is None:
+        return fn(job, max(1, cores() // max(1, busy)))
+    # The batch was interrupted when the file ``stop`` appears (beside the
+    # outputs, which the workers see at the same path).  A running task cannot
+    # be cancelled from outside, so a watcher raises SystemExit in the task's
+    # thread, as a signal does in the CLI (between bytecodes: within one chunk
+    # of steps), and sets runner.STOP for the case where that is swallowed
+    # (inside Numba's compiler); the writer removes its partial.
+    done = threading.Event()
+    lock = threading.Lock()
+    task = threading.get_ident()
+
+    def raise_in_task(exc):
+        # exc None clears a pending one.
+        ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(task),
+                                                   None if exc is None else ctypes.py_object(exc))
+
+    def watch():
+        while not done.wait(STOP_POLL):
+            if os.path.exists(stop):
+                runner.request_stop(130)
+                with lock:
+                    if not done.is_set():
+                        raise_in_task(SystemExit)
+                return
+    threading.Thread(target=watch, daemon=True, name="fastparticles-dask-stop").start()
+    try:
+        try:
+            return fn(job, max(1, cores() // max(1, busy)))
+        finally:
+            with lock:  # from here on no SystemExit can arrive from the watcher
+                done.set()
+                raise_in_task(None)
+    except SystemExit:
+        return _result(job, "interrupted", "the batch was interrupted")
+    finally:
+        runner.STOP = None  # the worker's next task starts afresh
+
+
+#: Seconds between a Dask task's looks for the batch's stop file.
+STOP_POLL = 0.5
+#: Seconds an interrupted Dask batch waits for its running scenes to stop.
+STOP_WAIT = 30.0
 
 
 def run_dask(jobs, address, fn=run_job, timeout=60):
@@ -276,24 +319,47 @@ def run_dask(jobs, address, fn=run_job, timeout=60):
     shared file system) and have fastparticles installed.  Start them with
     ``--nthreads 1`` (and ``--nworkers`` per machine): the Numba threads of a
     scene then use the cores, ``cores // (Dask threads on that machine)`` each.
+    Interrupted (Ctrl-C), the batch writes a stop file beside the outputs;
+    every scene, running or yet to start, stops at its next chunk of steps
+    and removes its partial output; the batch waits for them (up to
+    ``STOP_WAIT`` seconds), then removes the stop file.
     """
     distributed = outputs.need("distributed", "dask", "--scheduler")
     if not jobs:
         return []
     results = []
+    stop = os.path.join(os.path.dirname(jobs[0].out),
+                        f".fastparticles-stop-{os.getpid()}-{uuid.uuid4().hex[:12]}")
     with distributed.Client(address, timeout=timeout) as client:
         client.wait_for_workers(1, timeout=timeout)
         per_host = collections.Counter()
         for w in client.scheduler_info()["workers"].values():
             per_host[w["host"]] += w["nthreads"]
-        futures = {client.submit(_dask_task, fn, job, dict(per_host), pure=False): job
+        futures = {client.submit(_dask_task, fn, job, dict(per_host), stop, pure=False): job
                    for job in jobs}
-        for fut in distributed.as_completed(futures):
-            try:
-                results.append(fut.result())
-            except Exception as e:  # the worker died (KilledWorker) or the task was lost
-                results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
+        try:
+            for fut in distributed.as_completed(futures):
+                try:
+                    results.append(fut.result())
+                except Exception as e:  # the worker died (KilledWorker) or the task was lost
+                    results.append(_result(futures[fut], "failed", f"{type(e).__name__}: {e}"))
+        except BaseException:
+            _stop_dask(distributed, client, list(futures), stop)
+            raise
     return results
+
+
+def _stop_dask(distributed, client, futures, stop):
+    """Stop an interrupted Dask batch's scenes (see :func:`run_dask`)."""
+    fd = os.open(stop, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    os.close(fd)
+    try:
+        distributed.wait(futures, timeout=STOP_WAIT)
+    except Exception:  # timed out: the cancel below is all that is left
+        pass
+    finally:
+        client.cancel(futures)
+        os.unlink(stop)  # this process made it just now (O_EXCL)
 
 
 def table(results):
