@@ -143,3 +143,22 @@ def test_cache_follows_scene_changes():
     a = s.stable_dt("verlet")
     s.add(fp.Springs([[0, 2]], ks=1e4, kd=0.0))
     assert s.stable_dt("verlet") < a
+
+
+def test_implicit_euler_is_limited_by_the_forces_it_takes_explicitly():
+    # Implicit Euler carries springs and drag in its CG operator, but takes
+    # pair forces explicitly (through f0): for those its step is a symplectic
+    # Euler step, omega h < 2 with omega^2 = 2 kn / m_min.  It used to report
+    # no limit at all for a contact scene.
+    kn, m_min = 3.7e3, 0.013
+    s = fp.Scene()
+    s.add_particles([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.5, 0.0]],
+                    mass=[0.05, m_min, 0.02], radius=0.2)
+    s.add(fp.Contact(stiffness=kn, damping=0.0, friction=0.0))
+    want = 2.0 / np.sqrt(2.0 * kn / m_min)
+    assert s.stable_dt("implicit_euler") == pytest.approx(want, rel=1e-12)
+    assert s.stable_dt("symplectic_euler") == pytest.approx(want, rel=1e-12)
+    # Stiff springs limit symplectic Euler further, but not implicit Euler.
+    s.add(fp.Springs([[0, 1], [1, 2]], ks=5e5, kd=0.0))
+    assert s.stable_dt("symplectic_euler") < 0.5 * want
+    assert s.stable_dt("implicit_euler") == pytest.approx(want, rel=1e-12)

@@ -172,18 +172,25 @@ class Analysis:
         self.rate = 0.0
         self.particle = self.spring = self.ks = self.kd = None
         self.causes = []
-        rows = None
-        parts = [st.stiffness(w, plan.mass) for st in plan.forces] if n else []
-        for part in parts:
+        rows = rows_x = None
+        self.rate_x = 0.0  # the part of omega and c from explicit-only stages
+        stages = list(plan.forces) if n else []
+        parts = [st.stiffness(w, plan.mass) for st in stages]
+        for st, part in zip(stages, parts):
             if part is None:
                 continue
             self.rate += part.rate
             if part.rows is not None:
                 rows = part.rows if rows is None else rows + part.rows
+            if not st.implicit:
+                self.rate_x += part.rate
+                if part.rows is not None:
+                    rows_x = part.rows if rows_x is None else rows_x + part.rows
             if part.detail is not None:
                 self.__dict__.update(part.detail)
         if rows is not None:
             self.omega = math.sqrt(max(float(rows.max()), 0.0))
+        self.omega_x = 0.0 if rows_x is None else math.sqrt(max(float(rows_x.max()), 0.0))
         # What sets omega first, then the others in stage order.
         named = [p for p in parts if p is not None and p.cause is not None]
         self.causes = ([p.cause for p in named if p.rows is not None]
@@ -195,10 +202,17 @@ class Analysis:
         return self.rate
 
     def stable_dt(self, method):
+        out = math.inf
+        if method.explicit_limits is not None:
+            # The forces the method takes explicitly bound its step alone.
+            xI, xR = method.explicit_limits
+            if self.omega_x > 0:
+                out = min(out, xI / self.omega_x)
+            if self.rate_x > 0:
+                out = min(out, xR / self.rate_x)
         yI, yR = limits(method)
         if math.isinf(yI) and math.isinf(yR):
-            return math.inf
-        out = math.inf
+            return float(out)
         om, c = self.omega, self.c
         if om > 0:
             if yI > 0:

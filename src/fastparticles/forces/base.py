@@ -147,6 +147,10 @@ class Stage:
     couples = False
     time_dependent = False
     velocity_dependent = False
+    #: Whether implicit Euler's operator (``Plan.implicit_operator``) carries
+    #: this force's Jacobian; the others it takes explicitly, through f0, and
+    #: their stiffness then limits its step (``stability``).
+    implicit = False
 
     @classmethod
     def bind(cls, entries, model):  # pragma: no cover - abstract

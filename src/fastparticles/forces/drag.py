@@ -37,6 +37,7 @@ class DragStage(Stage):
     """``f_i -= k v_i`` with ``k`` the sum of every Drag in the scene."""
 
     name = "drag"
+    implicit = True  # the CG operator's diagonal carries drag
     lane = "drag"
     velocity_dependent = True
 

@@ -220,6 +220,7 @@ class SpringsStage(Stage):
     one-pass kernel takes :attr:`set`'s incidence arrays instead."""
 
     name = "springs"
+    implicit = True  # the CG operator carries the spring Jacobian
     lane = "springs"
     couples = True
 

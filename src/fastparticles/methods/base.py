@@ -159,6 +159,10 @@ class Method:
         ``(drifts, kicks)`` of a drift-kick splitting method (``x += d_i h v``
         then ``v += k_i h a``, in turn, one more drift than kicks): its
         limits are computed from it (``stability``); else None.
+    explicit_limits : tuple or None
+        For a method that treats some forces implicitly (implicit Euler):
+        ``(y_I, y_R)`` for the stiffness of the forces it takes explicitly
+        (stages with ``implicit = False``); None otherwise.
     """
 
     name = ""
@@ -170,6 +174,7 @@ class Method:
     stability_limits = None
     butcher = None
     composition: tuple | None = None
+    explicit_limits: tuple | None = None
 
     def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError

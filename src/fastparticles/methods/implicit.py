@@ -47,6 +47,9 @@ class ImplicitEuler(Method):
     order = 1
     first_order_ok = False
     stability_limits = (float("inf"), float("inf"))
+    # Pair forces and force fields come in explicitly, through f0: for them a
+    # step is a symplectic Euler step (omega h < 2, c h < 2).
+    explicit_limits = (2.0, 2.0)
     cg_tol = None
     cg_max_iter = None
 

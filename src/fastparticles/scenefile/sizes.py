@@ -7,7 +7,7 @@ import numpy as np
 
 #: (3, N) arrays a scene may hold in its dtype: x, v, f and the work arrays of
 #: the hungriest method (rk45: 7 stages of dx and dv, and an error estimate).
-_STATE_ARRAYS = 3 + 16
+_STATE_ARRAYS = 3 + 32
 #: float64 temporaries per particle while building: positions and velocities
 #: (n, 3), index grids, and the copies Scene.add_particles makes [bytes].
 _BUILD_BYTES = 112
