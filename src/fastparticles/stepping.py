@@ -13,7 +13,7 @@ import functools
 import threading
 import warnings
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, Self, TypeVar, cast
+from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, Protocol, Self, TypeVar, cast
 
 import numpy as np
 
@@ -30,7 +30,13 @@ if TYPE_CHECKING:
 
 __all__ = ["Stepping"]
 
-_S = TypeVar("_S", bound="Stepping")
+class _OneCall(Protocol):
+    """What :func:`exclusive` needs of its object: the one-call lock."""
+
+    _busy: threading.Lock
+
+
+_S = TypeVar("_S", bound=_OneCall)
 _P = ParamSpec("_P")
 _R = TypeVar("_R")
 
