@@ -453,7 +453,7 @@ def _swirl(x, t):
 def test_one_tracers_from_two_threads_at_once_is_refused_not_corrupted():
     # Tracers had no one-call lock: two threads stepping one Tracers could
     # lose steps as a Scene did.  A second concurrent call is refused.
-    tr = fp.Tracers(np.random.default_rng(3).random((20000, 3)), _swirl)
+    tr = fp.Tracers(np.random.default_rng(3).random((2000, 3)), _swirl)
     tr.step(1e-3, n=1, method="rk4")  # compiled before the race
     ran = {"a": 1, "b": 0}
     refused = []
@@ -461,10 +461,10 @@ def test_one_tracers_from_two_threads_at_once_is_refused_not_corrupted():
     def long_call():
         while True:  # until this thread's call is the one that runs
             try:
-                tr.step(1e-3, n=300, method="rk4")
+                tr.step(1e-3, n=3000, method="rk4")
             except RuntimeError:
                 continue
-            ran["a"] += 300
+            ran["a"] += 3000
             return
 
     a = threading.Thread(target=long_call)
@@ -476,6 +476,7 @@ def test_one_tracers_from_two_threads_at_once_is_refused_not_corrupted():
         except RuntimeError as e:
             assert "Tracers is in use by another call" in str(e)
             refused.append(e)
+            time.sleep(1e-3)  # let the running call have the GIL
     a.join()
     assert refused, "the concurrent calls were never refused"
     assert tr.t == pytest.approx(1e-3 * (ran["a"] + ran["b"]), rel=1e-12)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
+from fastparticles import methods
 
 STRESS = pytest.mark.stress
 METHODS = fp.methods()
@@ -86,7 +87,9 @@ def _box(n, steps, method, speed=300.0, seed=0):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_closed_box_quick(method):
-    _box(2000, 100 if method != "rk45" else 20, method)
+    # The adaptive methods locate every impact inside their step, so their
+    # step fits the closest pair of impacts: fewer steps for them.
+    _box(2000, 20 if methods.get(method).adaptive else 100, method)
 
 
 @STRESS
