@@ -238,9 +238,18 @@ def _bench_arguments(p):
     bsub = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
     wp = bsub.add_parser("work-precision", help="run time against error for every method",
                          description="Sweep dt / tolerance for every method and scipy's "
-                                     "solve_ivp on three problems; write work_precision.csv, "
-                                     "speedup.csv and work_precision.png to --out.")
+                                     "solve_ivp on three problems at each size; write "
+                                     "work_precision.csv, speedup.csv, work_precision.md and "
+                                     "work_precision.png to --out.")
     wp.add_argument("--quick", action="store_true", help="short sweeps (a few minutes)")
+    wp.add_argument("--sizes", type=_count(4), nargs="+", default=None, metavar="N",
+                    help="particle counts (default: 100 1000 10000 100000)")
+    wp.add_argument("--problems", nargs="+", default=None, metavar="NAME",
+                    choices=("drag_projectile", "cloth", "stiff_cloth"),
+                    help="a subset of drag_projectile, cloth, stiff_cloth (default: all)")
+    wp.add_argument("--budget", type=_positive_float, default=None, metavar="SECONDS",
+                    help="a sweep stops before a run predicted to take longer "
+                         "(default 30; 5 with --quick)")
     wp.add_argument("--out", required=True, metavar="DIR", help="output directory")
 
 
@@ -254,8 +263,10 @@ def _bench(args):
                          "missing): pip install 'fastparticles[bench]'") from None
     from .workprecision import run_work_precision
 
-    run_work_precision(args.out, quick=args.quick)
-    print(f"wrote {args.out}/work_precision.csv, speedup.csv, work_precision.png")
+    run_work_precision(args.out, quick=args.quick, sizes=args.sizes,
+                       problem_names=args.problems, budget=args.budget)
+    print(f"wrote {args.out}/work_precision.csv, speedup.csv, work_precision.md, "
+          "work_precision.png")
     return 0
 
 
