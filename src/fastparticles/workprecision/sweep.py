@@ -9,9 +9,11 @@ twice the budget (status ``over budget``).
 """
 
 import time
+import warnings
 
 import numpy as np
 
+from ..errors import InstabilityError
 from ..methods import get
 from .derivs import OverBudget, numpy_rhs_for, reference, rhs_for, sparsity, with_deadline, y0_of
 
@@ -80,10 +82,11 @@ def _run_scipy(problem, name, rtol, repeats, deadline):
 def _first_call(problem, method):
     """Seconds of the first short run in this process: Numba compiles (or
     loads from its cache) every kernel the method needs.  A method that
-    refuses the scene raises here (ValueError / TypeError)."""
+    refuses the scene raises here (ValueError)."""
     s = problem.build()
     t0 = time.perf_counter()
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
         if get(method).adaptive:
             s.run(problem.t_end * 1e-3, method=method)
         else:
@@ -94,12 +97,16 @@ def _first_call(problem, method):
 def _one(problem, method, p, repeats, x_ref, budget):
     """``(error, seconds, steps, status)`` of one run; exceptions recorded."""
     try:
-        if method.startswith("scipy-"):
-            x, sec, steps = _run_scipy(problem, method, p, repeats, 2 * budget)
-        else:
-            x, sec, steps = _run_fp(problem, method, p, repeats)
+        with warnings.catch_warnings():  # StabilityWarning: the sweep crosses the limit on purpose
+            warnings.simplefilter("ignore")
+            if method.startswith("scipy-"):
+                x, sec, steps = _run_scipy(problem, method, p, repeats, 2 * budget)
+            else:
+                x, sec, steps = _run_fp(problem, method, p, repeats)
     except OverBudget as exc:
         return np.nan, 2 * budget, 0, f"over budget: {exc}"
+    except InstabilityError as exc:  # the guard stopped a blow-up
+        return np.nan, np.nan, 0, f"unstable: {exc}".replace("\n", " ")[:200]
     except Exception as exc:  # recorded, not hidden
         return np.nan, np.nan, 0, f"error: {type(exc).__name__}: {exc}".replace("\n", " ")[:200]
     err = float(np.abs(x - x_ref).max()) if x is not None else np.nan
@@ -129,9 +136,10 @@ def run_problem(problem, methods, scipy_rows, repeats=1, log=print, budget=30.0)
         if not method.startswith("scipy-"):
             try:
                 base["compile_seconds"] = _first_call(problem, method)
-            except (ValueError, TypeError, NotImplementedError) as exc:
+            except Exception as exc:  # a refusal (ValueError ..): shown, the run goes on
+                msg = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
                 row = dict(base, param=np.nan, error=np.nan, seconds=np.nan, steps=0,
-                           status=f"skipped: {exc}".replace("\n", " ")[:300])
+                           status=f"skipped: {msg}".replace("\n", " ")[:300])
                 rows.append(row)
                 log(f"{problem.name:<16} {method:<17} {row['status']}")
                 continue
