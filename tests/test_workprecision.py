@@ -143,3 +143,15 @@ def test_cli_parses_bench():
     args = _parser().parse_args(["bench", "work-precision", "--sizes", "100", "1000",
                                  "--problems", "cloth", "--budget", "2.5", "--out", "x"])
     assert args.sizes == [100, 1000] and args.problems == ["cloth"] and args.budget == 2.5
+
+
+def test_a_method_predicted_over_budget_at_a_larger_size_is_skipped():
+    # history: the coarsest rk4 run took 0.5 s at N = 16; at N = 64 that
+    # predicts 2 s: skipped under a 1 s budget, run under a 3 s one
+    prob = _problem("drag_projectile", 64)
+    hist = {("drag_projectile", "rk4"): (16, 0.5)}
+    (row,) = wp.run_problem(prob, ["rk4"], [], budget=1.0, history=dict(hist), log=lambda s: 0)
+    assert row["status"].startswith("skipped: its coarsest run took 0.5 s at N = 16")
+    assert "predicted 2 s" in row["status"]
+    rows = wp.run_problem(prob, ["rk4"], [], budget=3.0, history=dict(hist), log=lambda s: 0)
+    assert rows[0]["status"] == "ok"

@@ -61,7 +61,8 @@ def run_work_precision(out_dir, quick=False, problem_names=None, methods=None,
         ``round(sqrt(n))`` on a side.
     budget : float, optional
         Seconds [s] per run beyond which a sweep stops (default 5 quick,
-        30 full).
+        30 full); a method whose coarsest run at a smaller size, scaled by
+        N, predicts more is skipped at the larger size.
     derivs : sequence of str
         scipy's derivatives: ``"numba"`` (the scene's plan) and/or
         ``"numpy"`` (plain NumPy).
@@ -85,12 +86,14 @@ def run_work_precision(out_dir, quick=False, problem_names=None, methods=None,
     budget = (5.0 if quick else 30.0) if budget is None else float(budget)
     scipy_rows = [scipy_name(m, d) for d in derivs for m in scipy_methods]
     os.makedirs(out_dir, exist_ok=True)
-    rows = []
-    for n in sizes:
+    rows, history = [], {}
+    for n in sorted(sizes):
         for p in problems(quick, n):
             if problem_names is None or p.name in problem_names:
-                rows += run_problem(p, methods, scipy_rows, repeats, log=log, budget=budget)
-    _write_csv(os.path.join(out_dir, "work_precision.csv"), rows, FIELDS)
+                rows += run_problem(p, methods, scipy_rows, repeats, log=log, budget=budget,
+                                    history=history)
+                # rewritten after each problem: a run cut short keeps what it measured
+                _write_csv(os.path.join(out_dir, "work_precision.csv"), rows, FIELDS)
     sp = speedups(rows)
     _write_csv(os.path.join(out_dir, "speedup.csv"), sp, list(sp[0]) if sp else ["problem"])
     with open(os.path.join(out_dir, "work_precision.md"), "w") as fh:

@@ -120,10 +120,30 @@ def _predicted(times):
     return times[-1] * max(times[-1] / max(times[-2], 1e-9), 1.0)
 
 
-def run_problem(problem, methods, scipy_rows, repeats=1, log=print, budget=30.0):
+def _skip_row(base, why, log):
+    row = dict(base, param=np.nan, error=np.nan, seconds=np.nan, steps=0,
+               status=f"skipped: {why}".replace("\n", " ")[:300])
+    log(f"{base['problem']:<16} {base['method']:<17} {row['status']}")
+    return row
+
+
+def _too_slow(history, problem, method, budget):
+    """Why ``method`` is not run at this size: its coarsest run at a smaller
+    size, scaled by the particle count, predicts more than ``budget``."""
+    n0, t0 = history.get((problem.name, method), (None, 0.0))
+    if n0 and t0 * problem.n / n0 > budget:
+        return (f"its coarsest run took {t0:.3g} s at N = {n0}: predicted "
+                f"{t0 * problem.n / n0:.3g} s here, over the {budget:g} s budget")
+    return None
+
+
+def run_problem(problem, methods, scipy_rows, repeats=1, log=print, budget=30.0, history=None):
     """Rows (dicts with FIELDS) for one problem: every fastparticles method
     in ``methods`` and every scipy row name in ``scipy_rows``.  A method that
-    refuses the scene gets one row with status ``skipped: <its message>``."""
+    refuses the scene gets one row with status ``skipped: <its message>``;
+    so does one that ``history`` (``(problem, method) -> (n, seconds)`` of
+    the coarsest run at a smaller size, updated here) predicts over budget."""
+    history = {} if history is None else history
     t0 = time.perf_counter()
     x_ref, how = reference(problem)
     log(f"{problem.name} N={problem.n}: reference {how} ({time.perf_counter() - t0:.1f} s)")
@@ -133,15 +153,16 @@ def run_problem(problem, methods, scipy_rows, repeats=1, log=print, budget=30.0)
         base = dict(problem=problem.name, method=method, param_name=pname, n=problem.n,
                     deriv=parse_scipy(method)[1] if method.startswith("scipy-") else "",
                     reference=how, compile_seconds="")
+        why = _too_slow(history, problem, method, budget)
+        if why:
+            rows.append(_skip_row(base, why, log))
+            continue
         if not method.startswith("scipy-"):
             try:
                 base["compile_seconds"] = _first_call(problem, method)
             except Exception as exc:  # a refusal (ValueError ..): shown, the run goes on
                 msg = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
-                row = dict(base, param=np.nan, error=np.nan, seconds=np.nan, steps=0,
-                           status=f"skipped: {msg}".replace("\n", " ")[:300])
-                rows.append(row)
-                log(f"{problem.name:<16} {method:<17} {row['status']}")
+                rows.append(_skip_row(base, msg, log))
                 continue
         times = []
         for p in params:
@@ -152,6 +173,8 @@ def run_problem(problem, methods, scipy_rows, repeats=1, log=print, budget=30.0)
             rows.append(row)
             log(_fmt(row))
             times.append(sec)
+            if len(times) == 1 and np.isfinite(sec):
+                history[problem.name, method] = (problem.n, sec)
             if status.startswith("over budget"):
                 break
     return rows
