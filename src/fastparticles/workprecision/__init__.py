@@ -12,7 +12,7 @@ calls :func:`run_work_precision`.  Three problems, each at every size N
 - ``stiff_cloth``: a side x side cloth hanging from its top row and swinging,
   with stiff, strongly damped springs (omega_max dt >> 2 for the steps that
   its slow motion would allow); reference for both cloths: scipy's DOP853
-  with the Numba derivative at rtol = atol = 1e-13 (1e-12 from 5e4
+  with the Numba derivative at rtol = atol = 1e-13 (1e-10 from 5e4
   particles, ``problems.ref_rtol``).
 
 Methods come from the registry (``fastparticles.methods()``): adaptive ones

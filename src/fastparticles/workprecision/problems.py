@@ -29,9 +29,9 @@ def side_of(n):
 
 def ref_rtol(n):
     """rtol = atol of scipy's DOP853 reference at ``n`` particles: 1e-13, or
-    1e-12 from 5e4 particles (there the sweeps stop above 1e-9 within any
-    practical budget, and a 1e-13 solve costs minutes)."""
-    return 1e-13 if n < 50_000 else 1e-12
+    1e-10 from 5e4 particles (there a sweep within a practical budget stops
+    above 1e-6, and a 1e-13 solve takes over 10 minutes on 2 cores)."""
+    return 1e-13 if n < 50_000 else 1e-10
 
 
 class Problem:
