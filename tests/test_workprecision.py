@@ -155,3 +155,12 @@ def test_a_method_predicted_over_budget_at_a_larger_size_is_skipped():
     assert "predicted 2 s" in row["status"]
     rows = wp.run_problem(prob, ["rk4"], [], budget=3.0, history=dict(hist), log=lambda s: 0)
     assert rows[0]["status"] == "ok"
+
+
+def test_sweep_prediction_skips_runs_that_raised():
+    # a blow-up (no time, nan) before a long run must not hide the long run
+    from fastparticles.workprecision import sweep
+
+    assert sweep._predicted([np.nan, 39.0]) == 78.0
+    assert sweep._predicted([2.0, np.nan, 6.0]) == pytest.approx(18.0)
+    assert sweep._predicted([np.nan]) == 0.0

@@ -114,10 +114,14 @@ def _one(problem, method, p, repeats, x_ref, budget):
 
 
 def _predicted(times):
-    """The next run's time from the last two of a sweep (x2 after one)."""
-    if len(times) < 2:
-        return 2 * times[-1]
-    return times[-1] * max(times[-1] / max(times[-2], 1e-9), 1.0)
+    """The next run's time from the last two timed runs of a sweep (x2
+    after one; runs that raised have no time and are left out)."""
+    t = [x for x in times if np.isfinite(x)]
+    if not t:
+        return 0.0
+    if len(t) < 2:
+        return 2 * t[-1]
+    return t[-1] * max(t[-1] / max(t[-2], 1e-9), 1.0)
 
 
 def _skip_row(base, why, log):
@@ -166,7 +170,7 @@ def run_problem(problem, methods, scipy_rows, repeats=1, log=print, budget=30.0,
                 continue
         times = []
         for p in params:
-            if times and np.isfinite(times[-1]) and _predicted(times) > budget:
+            if times and _predicted(times) > budget:
                 break
             err, sec, steps, status = _one(problem, method, p, repeats, x_ref, budget)
             row = dict(base, param=p, error=err, seconds=sec, steps=steps, status=status)
