@@ -1,7 +1,5 @@
 """Summaries of the benchmark's rows: speedups, markdown tables and the plot."""
 
-import numpy as np
-
 __all__ = ["speedups", "markdown", "plot", "LEVELS"]
 
 #: Error levels [m] of the summaries: 1e-1 .. 1e-12.
@@ -104,8 +102,11 @@ def plot(rows, path):
         ax.set_xlabel("warm wall time [s]")
         ax.set_ylabel("max position error at t_end [m]")
         ax.grid(True, which="both", alpha=0.3)
-        if np.any([len(ax.get_lines())]):
+        if ax.get_lines():
             ax.legend(fontsize=7)
+    for ax in axes.flat:
+        if not ax.get_title():  # a (problem, N) that did not run
+            ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
