@@ -12,6 +12,19 @@ minimum image on periodic axes), never on a schedule.  The pair kernels sum
 only pairs within their own cutoff, so the forces do not depend on the skin
 or on when the list was rebuilt.
 
+Locality: the stage keeps its own copy of the particles in cell order (slot
+``s`` holds the user's particle ``order[s]``; the permutation is internal).
+At every evaluation the positions (velocities, forces so far) are gathered
+into slot order, the kernels run there, and the forces are scattered back:
+every array the user sees keeps the user's order.  The cells are
+``range * (1 + SKIN_FRACTION)`` wide whatever the skin, and the order is
+renewed only when a particle has moved more than :data:`REORDER_SHIFT` cells
+since the last sort (checked at every evaluation), so the order, and with it
+the order each particle sums its pairs in (ascending slot), depend on the
+positions only: the bits do not depend on the skin, on when the list was
+rebuilt, or on the thread count.  Between sorts the list's rows come out
+ascending without a sort but for the few particles that changed cells.
+
 The skin: the largest ``skin`` given on a record, else :data:`SKIN_FRACTION`
 times the range (0.3 for LAMMPS's ``in.lj`` cutoff 2.5; for spheres 0.24 of a
 radius), cut down on a periodic box to what fits ``range + skin <= L / 2``.
@@ -29,10 +42,12 @@ from ..kernels import pairs as kp
 from .base import Stage, Stiffness
 from .pair_records import Contact, LennardJones, PairForce
 
-__all__ = ["PairStage", "check_domain", "SKIN_FRACTION", "LJ_CURVATURE"]
+__all__ = ["PairStage", "check_domain", "SKIN_FRACTION", "LJ_CURVATURE", "REORDER_SHIFT"]
 
 #: Default Verlet skin as a fraction of the pair range.
 SKIN_FRACTION = 0.12
+#: Displacement, in cell widths, after which the cell order is renewed.
+REORDER_SHIFT = 0.5
 #: ``U''(r_min) sigma^2 / epsilon`` of Lennard-Jones at its minimum
 #: ``r_min = 2^(1/6) sigma``: ``72 / 2^(1/3)`` (docs/numerics.md).
 LJ_CURVATURE = 72.0 / 2.0 ** (1.0 / 3.0)
@@ -113,8 +128,15 @@ class PairStage(Stage):
         self._lj = kp.lj_forces.pick(n)
         self._contact = kp.contact_forces.pick(n)
         self._user = kp.pair_forces.pick(n)
+        self._gather = kc.gather.pick(n)
+        self._scatter = kc.scatter.pick(n)
+        self.needs_v = bool(contacts or users)
+        # the cell width and the order's grid never depend on the skin
+        self.cell = self.range * (1.0 + SKIN_FRACTION)
+        self.order = None  # slot -> user index, renewed by _sort
         self.nl = None
         self.builds = 0  # list builds so far (a statistic; tests read it)
+        self.sorts = 0  # cell-order renewals so far (a statistic)
 
     @classmethod
     def bind(cls, entries, model):
@@ -126,19 +148,42 @@ class PairStage(Stage):
             return None
         return cls(lj, contacts, users, model)
 
+    def _sort(self, xs):
+        """Renew the cell order from ``xs`` (user order, finite)."""
+        per = self.periodic
+        order, self.grid = kn.cell_grid(xs, self.cell, self.lo if per.any() else None,
+                                        self.hi if per.any() else None, per)
+        self.order = order
+        self.rank = np.empty_like(order)
+        self.rank[order] = np.arange(order.shape[0])
+        self.radius_c = np.ascontiguousarray(self.radius[order])
+        self.x_at_sort = xs.copy()
+        self.xc = np.empty_like(xs)
+        self.vc = np.empty_like(xs)
+        self.fc = np.empty_like(xs)
+        self.nl = None
+        self.sorts += 1
+
     def neighbors(self, xs):
-        """The Verlet list valid at ``xs`` (rebuilt when a particle moved
-        more than skin/2 since the last build), or None when a position is
+        """The Verlet list valid at ``xs`` in slot indices (rebuilt when a
+        particle moved more than skin/2 since the last build), with
+        ``self.xc`` the positions in slot order; None when a position is
         not finite (the caller then returns NaN, for the guard)."""
+        if self.order is None or kc.moved_beyond(xs, self.x_at_sort, self.L, self.inv_L,
+                                                 REORDER_SHIFT * self.cell):
+            if not kc.extent(xs)[0]:
+                return None
+            self._sort(xs)
+        self._gather(xs, self.order, self.xc)
         nl = self.nl
-        if nl is not None and not kc.moved_beyond(xs, nl.xs_at_build, self.L, self.inv_L,
-                                                  0.5 * self.skin):
+        if nl is not None and not kc.moved_beyond(xs, self.x_user_at_build, self.L,
+                                                  self.inv_L, 0.5 * self.skin):
             return nl
         if not kc.extent(xs)[0]:
             return None
-        self.nl = kn.build(xs, self.range, self.skin,
-                           self.lo if self.periodic.any() else None,
-                           self.hi if self.periodic.any() else None, self.periodic)
+        self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin, self.periodic,
+                                   self.L, self.inv_L)
+        self.x_user_at_build = xs.copy()
         self.builds += 1
         return self.nl
 
@@ -148,12 +193,19 @@ class PairStage(Stage):
             f[...] = np.nan
             return
         ptr, nbr, L, iL = nl.ptr, nl.nbr, self.L, self.inv_L
+        xc, fc, order = self.xc, self.fc, self.order
+        # the forces so far, in slot order: each slot adds its pairs to them
+        # in the same order as it would in place (gather and scatter are copies)
+        self._gather(f, order, fc)
+        if self.needs_v:
+            self._gather(vs, order, self.vc)
         for rc2, eps, sig, _, _ in self.lj:
-            self._lj(xs, ptr, nbr, L, iL, rc2, eps, sig, f)
+            self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, fc)
         for k, g, mu, _ in self.contacts:
-            self._contact(xs, vs, self.radius, ptr, nbr, L, iL, k, g, g, mu, f)
+            self._contact(xc, self.vc, self.radius_c, ptr, nbr, L, iL, k, g, g, mu, fc)
         for rc2, fn, _ in self.users:
-            self._user(xs, vs, ptr, nbr, L, iL, rc2, fn, f)
+            self._user(xc, self.vc, ptr, nbr, L, iL, rc2, fn, fc)
+        self._scatter(fc, self.rank, f)
 
     def describe(self):
         kinds = ([f"Lennard-Jones eps = {r.epsilon:g}, sigma = {r.sigma:g}, cutoff = "
@@ -175,11 +227,12 @@ class PairStage(Stage):
             return math.nan
         e = np.zeros(self.n)
         pot = 0.0
-        ptr, nbr, L, iL = nl.ptr, nl.nbr, self.L, self.inv_L
+        ptr, nbr, L, iL, xc = nl.ptr, nl.nbr, self.L, self.inv_L, self.xc
         for rc2, eps, sig, shift, _ in self.lj:
-            pot += float(kp.lj_energy.pick(self.n)(xs, ptr, nbr, L, iL, rc2, eps, sig, shift, e))
+            pot += float(kp.lj_energy.pick(self.n)(xc, ptr, nbr, L, iL, rc2, eps, sig, shift, e))
         for k, _, _, _ in self.contacts:
-            pot += float(kp.contact_energy.pick(self.n)(xs, self.radius, ptr, nbr, L, iL, k, e))
+            pot += float(kp.contact_energy.pick(self.n)(xc, self.radius_c, ptr, nbr, L, iL, k,
+                                                        e))
         return pot
 
     def stiffness(self, w, mass):

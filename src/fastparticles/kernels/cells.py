@@ -204,6 +204,29 @@ def gather(xs, order, xc):
         xc[2, s] = xs[2, i]
 
 
+@twin
+def scatter(xc, rank, xs):
+    """``xs[:, i] = xc[:, rank[i]]``: (3, N) back from cell order (``rank``
+    the inverse of the gather's ``order``; each i writes its own column)."""
+    for i in prange(xs.shape[1]):
+        s = rank[i]
+        xs[0, i] = xc[0, s]
+        xs[1, i] = xc[1, s]
+        xs[2, i] = xc[2, s]
+
+
+def reach(rl, inv_size):
+    """Cells to search on each side of a particle's cell, per axis (3,)
+    int64: the fewest ``m`` with ``m`` cells at least ``rl`` [m] wide (1
+    when the cells are ``rl (1 + CELL_MARGIN)`` or wider, as :func:`grid`
+    makes them for a list's own range; 1 on an axis of one cell)."""
+    out = np.ones(3, np.int64)
+    for a in range(3):
+        if inv_size[a] > 0:
+            out[a] = max(1, math.ceil(float(rl) * (1 + 0.5 * CELL_MARGIN) * float(inv_size[a])))
+    return out
+
+
 @jit
 def exclusive_sum(cnt, ptr):
     """``ptr[0] = 0``, ``ptr[i + 1] = ptr[i] + cnt[i]`` (serial)."""

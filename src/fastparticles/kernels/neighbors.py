@@ -54,38 +54,45 @@ from ._lanes import box_scalars, min_image, separation  # noqa: F401
 # The cell lists, named here too (the build's first steps; see cells.py).
 from .cells import (CELL_MARGIN, MAX_CELLS, axis_cell, bin_particles, box_arrays,  # noqa: F401
                     cell_ids, counting_sort, exclusive_sum, extent, gather, grid,
-                    image_arrays, moved_beyond, wrap)
+                    image_arrays, moved_beyond, reach, wrap)
 
 
 @jit
-def _axis_stencil(x, o, inv, n, per):
-    # Along one axis: the particle's cell, the distinct neighbouring cells
-    # (ascending; never the same cell twice when the axis has fewer than 3
-    # cells) and the gap [m] from the particle to each of them (0 for its
-    # own cell).  The cell is cells.axis_cell's, as in cell_ids.
+def _axis_ranges(x, o, inv, n, per, m):
+    # Along one axis: the position t in cell units (cells.axis_cell, as in
+    # cell_ids) and the cells within ``m`` of the particle's cell as three
+    # half-open ranges [a, b), disjoint and ascending (so the cells are
+    # visited in ascending order and never twice, also when the periodic
+    # stencil wraps or the axis has fewer than 2 m + 1 cells).
     t, c = axis_cell(x, o, inv, n, per)
-    if n == 1:
-        return 1, c, c, c, 0.0, 0.0, 0.0
-    f = min(max(t - c, 0.0), 1.0)
-    size = 1.0 / inv  # n >= 2: a finite, positive extent
-    gl = f * size
-    gr = (1.0 - f) * size
     if per:
-        if n >= 3:
-            if c == 0:
-                return 3, 0, 1, n - 1, 0.0, gr, gl
-            if c == n - 1:
-                return 3, 0, n - 2, n - 1, gr, gl, 0.0
-            return 3, c - 1, c, c + 1, gl, 0.0, gr
-        g = min(gl, gr)  # two cells: the other one is on both sides
-        if c == 0:
-            return 2, 0, 1, 1, 0.0, g, 0.0
-        return 2, 0, 1, 1, g, 0.0, 0.0
-    if c == 0:
-        return 2, 0, 1, 1, 0.0, gr, 0.0
-    if c == n - 1:
-        return 2, c - 1, c, c, gl, 0.0, 0.0
-    return 3, c - 1, c, c + 1, gl, 0.0, gr
+        if 2 * m + 1 >= n:
+            return t, 0, n, 0, 0, 0, 0
+        lo = c - m
+        hi = c + m + 1
+        return (t, 0, max(hi - n, 0), max(lo, 0), min(hi, n), n + lo if lo < 0 else n, n)
+    return t, 0, 0, max(c - m, 0), min(c + m + 1, n), n, n
+
+
+@jit
+def _gap(t, q, n, per):
+    # Distance in cell units from t to cell q (0 inside it), never more than
+    # the distance to any particle binned there: on a free axis the first
+    # and last cells also hold the particles beyond the grid (clamped), so
+    # they are open outwards; on a periodic axis, the nearest image.
+    if n == 1:
+        return 0.0
+    if per:
+        g = max(max(q - t, t - q - 1.0), 0.0)
+        g1 = max(max(q + n - t, t - q - n - 1.0), 0.0)
+        g2 = max(max(q - n - t, t - q + n - 1.0), 0.0)
+        return min(min(g, g1), g2)
+    g = 0.0
+    if q > 0 and q - t > g:
+        g = q - t
+    if q < n - 1 and t - q - 1.0 > g:
+        g = t - q - 1.0
+    return g
 
 
 @jit
@@ -98,23 +105,29 @@ def _pick(k, a0, a1, a2):
 
 
 @jit
-def _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, out,
+def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2, out,
           base, limit):
-    # Visit particle i's neighbouring cells (z, y, x ascending) and test each
-    # particle in them; count (``limit < 0``), or write the ``limit`` hits
-    # (pass 1's count) to ``out[base:base + limit]``.  The count and fill
-    # passes share this code so they agree exactly on which pairs are in.
-    # Positions are read from the cell-ordered copy ``xc`` (slot s holds
-    # particle order[s]; i is in slot si): a cell's particles are contiguous
-    # there, whatever the caller's order, and the same values give the same
-    # distances as ``xs``.
+    # Visit the cells within ``reach`` cells per axis of the particle in
+    # slot si (z, y, x ascending) and test each particle in them; count
+    # (``limit < 0``), or write the ``limit`` hits (pass 1's count) to
+    # ``out[base:base + limit]``.  The count and fill passes share this code
+    # so they agree exactly on which pairs are in.  Positions are read from
+    # the cell-ordered copy ``xc`` (slot s holds particle order[s]): a
+    # cell's particles are contiguous there, and the same values give the
+    # same distances as the caller's array.
+    if limit == 0:
+        return 0
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    px, py, pz = periodic[0], periodic[1], periodic[2]
     xi = xc[0, si]
     yi = xc[1, si]
     zi = xc[2, si]
-    kx, x0, x1, x2, gx0, gx1, gx2 = _axis_stencil(xi, origin[0], inv_size[0], nx, periodic[0])
-    ky, y0, y1, y2, gy0, gy1, gy2 = _axis_stencil(yi, origin[1], inv_size[1], ny, periodic[1])
-    kz, z0, z1, z2, gz0, gz1, gz2 = _axis_stencil(zi, origin[2], inv_size[2], nz, periodic[2])
+    tx, xa0, xb0, xa1, xb1, xa2, xb2 = _axis_ranges(xi, origin[0], inv_size[0], nx, px, reach[0])
+    ty, ya0, yb0, ya1, yb1, ya2, yb2 = _axis_ranges(yi, origin[1], inv_size[1], ny, py, reach[1])
+    tz, za0, zb0, za1, zb1, za2, zb2 = _axis_ranges(zi, origin[2], inv_size[2], nz, pz, reach[2])
+    sx = 1.0 / inv_size[0] if nx > 1 else 0.0
+    sy = 1.0 / inv_size[1] if ny > 1 else 0.0
+    sz = 1.0 / inv_size[2] if nz > 1 else 0.0
     # A cell whose nearest point is beyond the list's range is skipped (the
     # corner and edge cells, often): the margin keeps a cell that rounding
     # could put a listed pair in.
@@ -125,40 +138,42 @@ def _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, 
     z_ = xc[2]
     write = limit >= 0
     k = 0
-    if limit == 0:
-        return 0
-    for pz in range(kz):
-        bz = _pick(pz, z0, z1, z2) * ny
-        g = _pick(pz, gz0, gz1, gz2)
-        gz = g * g
-        for py in range(ky):
-            by = (bz + _pick(py, y0, y1, y2)) * nx
-            g = _pick(py, gy0, gy1, gy2)
-            gzy = gz + g * g
-            if gzy > far:
+    for rz in range(3):
+        for qz in range(_pick(rz, za0, za1, za2), _pick(rz, zb0, zb1, zb2)):
+            g = _gap(tz, qz, nz, pz) * sz
+            gz = g * g
+            if gz > far:
                 continue
-            for px in range(kx):
-                g = _pick(px, gx0, gx1, gx2)
-                if gzy + g * g > far:
-                    continue
-                cc = by + _pick(px, x0, x1, x2)
-                for s in range(start[cc], start[cc + 1]):
-                    if s == si:
+            for ry in range(3):
+                for qy in range(_pick(ry, ya0, ya1, ya2), _pick(ry, yb0, yb1, yb2)):
+                    g = _gap(ty, qy, ny, py) * sy
+                    gzy = gz + g * g
+                    if gzy > far:
                         continue
-                    lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx, Ly, Lz, ix,
-                                            iy, iz)
-                    hit = lx * lx + ly * ly + lz * lz < rl2
-                    if write:
-                        # Store every candidate in the next free slot and
-                        # advance only on a hit (no branch to mispredict:
-                        # about 25% faster).  The pass-1 count says when the
-                        # row is full: stop there, so no store leaves the row.
-                        out[base + k] = order[s]
-                        k += hit
-                        if k == limit:
-                            return k
-                    elif hit:
-                        k += 1
+                    by = (qz * ny + qy) * nx
+                    for rx in range(3):
+                        for qx in range(_pick(rx, xa0, xa1, xa2), _pick(rx, xb0, xb1, xb2)):
+                            g = _gap(tx, qx, nx, px) * sx
+                            if gzy + g * g > far:
+                                continue
+                            cc = by + qx
+                            for s in range(start[cc], start[cc + 1]):
+                                if s == si:
+                                    continue
+                                lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx,
+                                                        Ly, Lz, ix, iy, iz)
+                                hit = lx * lx + ly * ly + lz * lz < rl2
+                                if write:
+                                    # Store every candidate in the next free
+                                    # slot, advance only on a hit (no branch
+                                    # to mispredict); the pass-1 count says
+                                    # when the row is full: stop there.
+                                    out[base + k] = order[s]
+                                    k += hit
+                                    if k == limit:
+                                        return k
+                                elif hit:
+                                    k += 1
     return k
 
 
@@ -185,23 +200,24 @@ def _sort_row(nbr, a, b):
 
 
 @twin
-def neighbor_count(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, cnt):
+def neighbor_count(xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2,
+                   cnt):
     """Pass 1: number of neighbours of each particle, ``cnt`` (N,) int64.
 
     Parameters are those of :func:`neighbor_fill`, less ``ptr`` and ``nbr``.
     """
     empty = np.zeros(0, np.int32)
     # Particles taken cell by cell: neighbouring iterations read the same
-    # cells.  Each iteration writes only its own particle's count.
+    # cells.  Each iteration writes only its own particle's count (order is
+    # a permutation).
     for si in prange(xc.shape[1]):
-        i = order[si]
-        cnt[i] = _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L,
-                       rl2, empty, 0, -1)
+        cnt[order[si]] = _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach,
+                               L, inv_L, rl2, empty, 0, -1)
 
 
 @twin
-def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, ptr,
-                  nbr):
+def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2,
+                  ptr, nbr):
     """Pass 2: the full neighbor list, ``j`` ascending per particle.
 
     Parameters
@@ -216,6 +232,10 @@ def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L,
     ncell : ndarray of int64, shape (3,)
         Cells per axis.
     periodic : ndarray of bool, shape (3,)
+    reach : ndarray of int64, shape (3,)
+        Cells searched on each side of a particle's cell per axis
+        (:func:`.cells.reach`: 1 when the cells are at least ``cutoff +
+        skin`` wide).
     L, inv_L : ndarray, shape (3,)
         Box lengths [m] and inverses [1/m], 0 on free axes.
     rl2 : float
@@ -229,8 +249,8 @@ def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L,
         i = order[si]
         a = ptr[i]
         b = ptr[i + 1]
-        _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, nbr, a,
-              b - a)
+        _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2, nbr,
+              a, b - a)
         _sort_row(nbr, a, b)
 
 
@@ -326,8 +346,16 @@ def cell_order(xs, cell_min, lo=None, hi=None, periodic=None, max_cells=None):
     -------
     order : ndarray of int64, shape (N,)
     """
+    return cell_grid(xs, cell_min, lo, hi, periodic, max_cells)[0]
+
+
+def cell_grid(xs, cell_min, lo=None, hi=None, periodic=None, max_cells=None):
+    """:func:`cell_order` and its grid ``(origin, inv_size, ncell)`` (for
+    :func:`build_in_grid`)."""
     _, _, lo_, hi_, per, max_cells = _check(xs, cell_min, 0.0, lo, hi, periodic, max_cells)
-    return bin_particles(xs, float(cell_min), lo_, hi_, per, max_cells)[2]
+    origin, inv_size, order, _, ncell = bin_particles(xs, float(cell_min), lo_, hi_, per,
+                                                      max_cells)
+    return order, (origin, inv_size, ncell)
 
 
 def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
@@ -372,18 +400,71 @@ def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
     rl = cutoff + skin
     origin, inv_size, order, start, ncell = bin_particles(xs, rl, lo_, hi_, per, max_cells)
     L, inv_L = image_arrays(lo_, hi_, per, xs.dtype)
+    nl = _lists(xs, (origin, inv_size, ncell), order, start, per, L, inv_L, rl)
+    nl.cutoff, nl.skin, nl.lo, nl.hi, nl.periodic = cutoff, skin, lo_, hi_, per
+    return nl
+
+
+def _lists(xs, grid_, order, start, per, L, inv_L, rl):
+    # The count and fill passes over particles binned into grid_ (order,
+    # start from the counting sort); a NeighborList less its box fields.
+    origin, inv_size, ncell = grid_
+    n = xs.shape[1]
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
+    reach_ = reach(rl, inv_size)
     xc = np.empty_like(xs)
     gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
-    neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, L, inv_L, rl2, cnt)
+    neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L, inv_L,
+                           rl2, cnt)
     ptr = np.empty(n + 1, np.int64)
     exclusive_sum(cnt, ptr)
     nbr = np.empty(int(ptr[n]), np.int32)
-    neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, L, inv_L, rl2, ptr, nbr)
+    neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L, inv_L, rl2,
+                          ptr, nbr)
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
-    nl.cutoff, nl.skin, nl.lo, nl.hi, nl.periodic = cutoff, skin, lo_, hi_, per
     nl.L, nl.inv_L = L, inv_L
     nl.xs_at_build = xs.copy()
+    return nl
+
+
+def build_in_grid(xs, grid_, cutoff, skin, periodic, L, inv_L):
+    """The Verlet list of ``xs`` in a given grid (no checks: for a caller
+    that keeps its particles in the grid's cell order, :func:`cell_grid`).
+
+    Rows are ascending; when ``xs`` is in the cell order of ``grid_`` (no
+    particle has left the cell it was sorted into) they come out so without
+    a sort, and each one that has left costs a few insertion steps.  The
+    grid stays valid while particles move: on a free axis the particles
+    beyond it are binned into its first or last cells (correct, slower as
+    they pile up), so the caller re-sorts after large displacements.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (3, N)
+        Positions [m], finite.
+    grid_ : tuple
+        ``(origin, inv_size, ncell)`` from :func:`cell_grid`.
+    cutoff, skin : float
+        [m]; any size relative to the cells (``reach`` cells are searched).
+    periodic : ndarray of bool, shape (3,)
+    L, inv_L : ndarray, shape (3,)
+        :func:`image_arrays` of the box, in the positions' dtype.
+
+    Returns
+    -------
+    NeighborList
+        Without ``lo``, ``hi`` (the caller's box).
+    """
+    origin, inv_size, ncell = grid_
+    n = xs.shape[1]
+    ntot = int(ncell.prod())
+    cid = np.empty(n, np.int64)
+    cell_ids.pick(n)(xs, origin, inv_size, ncell, periodic, cid)
+    order = np.empty(n, np.int64)
+    start = np.empty(ntot + 1, np.int64)
+    counting_sort(cid, ntot, order, start)
+    nl = _lists(xs, grid_, order, start, periodic, L, inv_L, cutoff + skin)
+    nl.cutoff, nl.skin, nl.periodic = cutoff, skin, periodic
     return nl

@@ -1,0 +1,62 @@
+"""The LJ melt (LAMMPS ``bench/in.lj``) through the Scene API, timed.
+
+fcc lattice at reduced density 0.8442, ``cells``^3 unit cells (20: 32,000
+atoms), Lennard-Jones cutoff 2.5 sigma, skin 0.3 sigma, velocity Verlet,
+dt = 0.005 tau, Maxwell-Boltzmann velocities at T = 3.0 with zero total
+momentum (not LAMMPS's random stream: :mod:`bench.lammps_ref` exports that).
+Run as ``python -m bench.lj_melt [cells] [steps] [threads]``; prints the
+atom-steps per second and the split of the pair stage's time.
+"""
+
+import sys
+import time
+
+import numpy as np
+
+import fastparticles as fp
+from fastparticles.scene import model_of  # noqa: F401  (the public accessor)
+
+DENSITY, T0, RC, SKIN, DT = 0.8442, 3.0, 2.5, 0.3, 0.005
+
+
+def fcc(cells, density=DENSITY):
+    """fcc positions (N, 3) [sigma] and the periodic box side [sigma]."""
+    a = (4.0 / density) ** (1.0 / 3.0)
+    g = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+    return ((g[:, None, :] + basis[None]) * a).reshape(-1, 3), cells * a
+
+
+def melt_scene(cells=20, seed=1, skin=SKIN, x=None, v=None, side=None):
+    """The LJ melt scene: ``fp.Scene`` with the box, the particles and LJ."""
+    if x is None:
+        x, side = fcc(cells)
+        v = np.random.default_rng(seed).normal(0.0, np.sqrt(T0), x.shape)
+        v -= v.mean(0)
+    s = fp.Scene()
+    s.add_particles(x, v=v)
+    lo = np.zeros(3) if np.ndim(side) == 0 else side[0]
+    hi = np.full(3, side) if np.ndim(side) == 0 else side[1]
+    s.add(fp.Box(lo, hi, periodic=(True, True, True)))
+    s.add(fp.LennardJones(1.0, 1.0, RC, skin=skin))
+    return s
+
+
+def run(cells=20, steps=100, threads=None):
+    """Atom-steps per second of ``steps`` verlet steps (after one warm step)."""
+    if threads is not None:
+        fp.set_threads(threads)
+    s = melt_scene(cells)
+    s.step(DT, 1, method="verlet")  # compile, first build
+    t0 = time.perf_counter()
+    s.step(DT, steps, method="verlet")
+    wall = time.perf_counter() - t0
+    st = s.plan().forces[0]
+    n = s.x.shape[0]
+    return {"atoms": n, "steps": steps, "wall_s": wall, "atom_steps_per_s": n * steps / wall,
+            "builds": st.builds, "threads": fp.get_threads()}
+
+
+if __name__ == "__main__":
+    a = [int(v) for v in sys.argv[1:]]
+    print(run(*a))
