@@ -57,6 +57,52 @@ def run(cells=20, steps=100, threads=None):
             "builds": st.builds, "threads": fp.get_threads()}
 
 
+
+
+def profile(cells=20, repeats=5, threads=None):
+    """Median seconds of the pair stage's parts on the melt's first state:
+    the list build, one LJ force kernel, the gather/scatter and the rebuild
+    test (the stage as the Scene binds it)."""
+    from fastparticles.kernels import cells as kc
+    from fastparticles.kernels import neighbors as kn
+    if threads is not None:
+        fp.set_threads(threads)
+    s = melt_scene(cells)
+    _ = s.f  # bind, sort, build, compile
+    st = s.plan().forces[0]
+    xs = np.ascontiguousarray(s.x.T)
+    f = np.zeros_like(xs)
+    rc2, eps, sig = st.lj[0][:3]
+
+    def build():
+        kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L)
+
+    def force():
+        st._lj(st.xc, st.nl.ptr, st.nl.nbr, st.L, st.inv_L, rc2, eps, sig, st.fc)
+
+    def copies():
+        st._gather(xs, st.order, st.xc)
+        st._gather(f, st.order, st.fc)
+        st._scatter(st.fc, st.rank, f)
+
+    def check():
+        kc.moved_beyond(xs, st.x_user_at_build, st.L, st.inv_L, 0.5 * st.skin)
+
+    out = {"atoms": xs.shape[1], "pairs_per_atom": st.nl.nbr.shape[0] / xs.shape[1],
+           "threads": fp.get_threads()}
+    for name, fn in (("build", build), ("force", force), ("copies", copies), ("check", check)):
+        fn()
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        out[name + "_ms"] = 1e3 * float(np.median(ts))
+    return out
+
+
 if __name__ == "__main__":
-    a = [int(v) for v in sys.argv[1:]]
-    print(run(*a))
+    if sys.argv[1:2] == ["profile"]:
+        print(profile(*[int(v) for v in sys.argv[2:]]))
+    else:
+        print(run(*[int(v) for v in sys.argv[1:]]))

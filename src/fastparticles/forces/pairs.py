@@ -17,7 +17,8 @@ Locality: the stage keeps its own copy of the particles in cell order (slot
 At every evaluation the positions (velocities, forces so far) are gathered
 into slot order, the kernels run there, and the forces are scattered back:
 every array the user sees keeps the user's order.  The cells are
-``range * (1 + SKIN_FRACTION)`` wide whatever the skin, and the order is
+``range * (1 + SKIN_FRACTION) / 2`` wide whatever the skin (searched as deep
+as ``range + skin`` needs, :func:`.kernels.cells.reach`), and the order is
 renewed only when a particle has moved more than :data:`REORDER_SHIFT` cells
 since the last sort (checked at every evaluation), so the order, and with it
 the order each particle sums its pairs in (ascending slot), depend on the
@@ -131,8 +132,10 @@ class PairStage(Stage):
         self._gather = kc.gather.pick(n)
         self._scatter = kc.scatter.pick(n)
         self.needs_v = bool(contacts or users)
-        # the cell width and the order's grid never depend on the skin
-        self.cell = self.range * (1.0 + SKIN_FRACTION)
+        # the cell width and the order's grid never depend on the skin;
+        # half-width cells (searched 2 cells deep) test about half as many
+        # candidates as cells of the full range
+        self.cell = 0.5 * self.range * (1.0 + SKIN_FRACTION)
         self.order = None  # slot -> user index, renewed by _sort
         self.nl = None
         self.builds = 0  # list builds so far (a statistic; tests read it)

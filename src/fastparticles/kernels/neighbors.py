@@ -105,6 +105,33 @@ def _pick(k, a0, a1, a2):
 
 
 @jit
+def _count_cell(si, xi, yi, zi, x_, y_, z_, a, b, Lx, Ly, Lz, ix, iy, iz, rl2):
+    # Hits among slots a..b-1 (not si): a branch-free integer reduction,
+    # which the compiler vectorises (no float reassociation involved).
+    k = 0
+    for s in range(a, b):
+        lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx, Ly, Lz, ix, iy, iz)
+        k += (lx * lx + ly * ly + lz * lz < rl2) & (s != si)
+    return k
+
+
+@jit
+def _fill_cell(si, xi, yi, zi, x_, y_, z_, a, b, order, Lx, Ly, Lz, ix, iy, iz, rl2, out, base,
+               k, limit):
+    # Write the hits among slots a..b-1 (not si) from out[base + k] on:
+    # every candidate is stored in the next free slot and k advances only on
+    # a hit (no branch to mispredict); the pass-1 count says when the row is
+    # full: stop there, so no store leaves the row.
+    for s in range(a, b):
+        lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx, Ly, Lz, ix, iy, iz)
+        out[base + k] = order[s]
+        k += (lx * lx + ly * ly + lz * lz < rl2) & (s != si)
+        if k == limit:
+            return k
+    return k
+
+
+@jit
 def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2, out,
           base, limit):
     # Visit the cells within ``reach`` cells per axis of the particle in
@@ -151,29 +178,29 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
                     if gzy > far:
                         continue
                     by = (qz * ny + qy) * nx
+                    # Along x the cells of a range are consecutive, so are
+                    # their particles: one run per range, trimmed at both
+                    # ends to the cells within reach (the gap grows away
+                    # from the particle, so those form one sub-range).
                     for rx in range(3):
-                        for qx in range(_pick(rx, xa0, xa1, xa2), _pick(rx, xb0, xb1, xb2)):
-                            g = _gap(tx, qx, nx, px) * sx
-                            if gzy + g * g > far:
-                                continue
-                            cc = by + qx
-                            for s in range(start[cc], start[cc + 1]):
-                                if s == si:
-                                    continue
-                                lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx,
-                                                        Ly, Lz, ix, iy, iz)
-                                hit = lx * lx + ly * ly + lz * lz < rl2
-                                if write:
-                                    # Store every candidate in the next free
-                                    # slot, advance only on a hit (no branch
-                                    # to mispredict); the pass-1 count says
-                                    # when the row is full: stop there.
-                                    out[base + k] = order[s]
-                                    k += hit
-                                    if k == limit:
-                                        return k
-                                elif hit:
-                                    k += 1
+                        qa = _pick(rx, xa0, xa1, xa2)
+                        qb = _pick(rx, xb0, xb1, xb2)
+                        while qa < qb and gzy + (_gap(tx, qa, nx, px) * sx) ** 2 > far:
+                            qa += 1
+                        while qa < qb and gzy + (_gap(tx, qb - 1, nx, px) * sx) ** 2 > far:
+                            qb -= 1
+                        if qa == qb:
+                            continue
+                        a = start[by + qa]
+                        b = start[by + qb]
+                        if write:
+                            k = _fill_cell(si, xi, yi, zi, x_, y_, z_, a, b, order, Lx, Ly, Lz,
+                                           ix, iy, iz, rl2, out, base, k, limit)
+                            if k == limit:
+                                return k
+                        else:
+                            k += _count_cell(si, xi, yi, zi, x_, y_, z_, a, b, Lx, Ly, Lz, ix,
+                                             iy, iz, rl2)
     return k
 
 

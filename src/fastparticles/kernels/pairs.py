@@ -71,14 +71,17 @@ def lj_forces(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, f):
             j = nbr[k]
             lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
             r2 = lx * lx + ly * ly + lz * lz
-            if r2 < rc2:
-                ir2 = 1.0 / r2
-                s6 = s2 * ir2
-                s6 = s6 * s6 * s6
-                ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
-                fx += ff * lx
-                fy += ff * ly
-                fz += ff * lz
+            # branch-free: every listed pair is computed and the ones beyond
+            # the cutoff add an exact 0 (a select, not a mispredicted branch;
+            # r2 > 0 there, so the discarded value is finite)
+            ir2 = 1.0 / r2
+            s6 = s2 * ir2
+            s6 = s6 * s6 * s6
+            ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
+            ff = ff if r2 < rc2 else 0.0 * ff
+            fx += ff * lx
+            fy += ff * ly
+            fz += ff * lz
         f[0, i] = fx
         f[1, i] = fy
         f[2, i] = fz
