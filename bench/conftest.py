@@ -19,6 +19,17 @@ from . import triad
 def pytest_configure(config):
     config.addinivalue_line("markers", "quick: the CI smoke tier of the benchmarks")
     config.addinivalue_line("markers", "full: sizes only the full suite runs")
+    config.addinivalue_line("markers", "slow: sizes run only when asked (-m slow)")
+
+
+def pytest_collection_modifyitems(config, items):
+    # the slow sizes (1e7 particles) only when the marker expression names them
+    if "slow" in (config.getoption("markexpr", "") or ""):
+        return
+    skip = pytest.mark.skip(reason="slow size: run with -m slow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
 
 
 def bandwidth(nbytes):

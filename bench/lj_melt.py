@@ -60,7 +60,7 @@ def run(cells=20, steps=100, threads=None):
 
 
 def profile(cells=20, repeats=5, threads=None):
-    """Median seconds of the pair stage's parts on the melt's first state:
+    """Milliseconds (best wall and CPU time of ``repeats``) of the pair stage's parts on the melt's first state:
     the list build, one LJ force kernel, the gather/scatter and the rebuild
     test (the stage as the Scene binds it)."""
     from fastparticles.kernels import cells as kc
@@ -92,12 +92,16 @@ def profile(cells=20, repeats=5, threads=None):
            "threads": fp.get_threads()}
     for name, fn in (("build", build), ("force", force), ("copies", copies), ("check", check)):
         fn()
-        ts = []
+        ts, cs = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
             ts.append(time.perf_counter() - t0)
-        out[name + "_ms"] = 1e3 * float(np.median(ts))
+            cs.append(time.process_time() - c0)
+        # wall and CPU (all threads) time, best of the repeats: the machine
+        # is shared, the fastest repeat is the least disturbed
+        out[name + "_ms"] = 1e3 * min(ts)
+        out[name + "_cpu_ms"] = 1e3 * min(cs)
     return out
 
 
