@@ -71,3 +71,21 @@ def test_reach():
                                   [1, 2, 1])
     # a cell exactly the range wide (less than the grid's margin): 2 deep
     assert kc.reach(1.0, np.array([1.0, 1.0, 1.0]))[0] == 2
+
+
+@pytest.mark.parametrize("cap", [1, 7, 40, 500])
+def test_one_pass_fill_any_capacity_guess(force, cap):
+    # a guess too small falls back to count + fill; any guess: the same list
+    rng = np.random.default_rng(31)
+    lo, hi = np.zeros(3), np.array([5.0, 4.5, 5.5])
+    xs = soa(rng.random((500, 3)) * hi)
+    per = np.array([True, False, True])
+    order, grid = nb.cell_grid(xs, 0.6, lo, hi, per)
+    ys = np.ascontiguousarray(xs[:, order])
+    L, iL = kc.image_arrays(lo, hi, per, ys.dtype)
+    a = nb.build_in_grid(ys, grid, 0.9, 0.3, per, L, iL)
+    b = nb.build_in_grid(ys, grid, 0.9, 0.3, per, L, iL, cap=cap)
+    assert np.diff(a.ptr).max() > 7
+    np.testing.assert_array_equal(a.ptr, b.ptr)
+    np.testing.assert_array_equal(a.nbr, b.nbr)
+    assert_matches(b, brute(ys, 1.2, lo, hi, per))

@@ -137,6 +137,7 @@ class PairStage(Stage):
         # candidates as cells of the full range
         self.cell = 0.5 * self.range * (1.0 + SKIN_FRACTION)
         self.order = None  # slot -> user index, renewed by _sort
+        self.row_max = None  # the last list's longest row
         self.nl = None
         self.builds = 0  # list builds so far (a statistic; tests read it)
         self.sorts = 0  # cell-order renewals so far (a statistic)
@@ -184,8 +185,11 @@ class PairStage(Stage):
             return nl
         if not kc.extent(xs)[0]:
             return None
+        # the last list's longest row plus a margin: one pass, no count
+        cap = 0 if self.row_max is None else int(1.15 * self.row_max) + 8
         self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin, self.periodic,
-                                   self.L, self.inv_L)
+                                   self.L, self.inv_L, cap)
+        self.row_max = int(np.diff(self.nl.ptr).max(initial=0))
         self.x_user_at_build = xs.copy()
         self.builds += 1
         return self.nl

@@ -120,14 +120,13 @@ def _fill_cell(si, xi, yi, zi, x_, y_, z_, a, b, order, Lx, Ly, Lz, ix, iy, iz, 
                k, limit):
     # Write the hits among slots a..b-1 (not si) from out[base + k] on:
     # every candidate is stored in the next free slot and k advances only on
-    # a hit (no branch to mispredict); the pass-1 count says when the row is
-    # full: stop there, so no store leaves the row.
+    # a hit (no branch to mispredict); a full row (``limit`` entries) takes
+    # no more stores but goes on counting: k ends as the row's true length.
     for s in range(a, b):
         lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx, Ly, Lz, ix, iy, iz)
-        out[base + k] = order[s]
+        if k < limit:
+            out[base + k] = order[s]
         k += (lx * lx + ly * ly + lz * lz < rl2) & (s != si)
-        if k == limit:
-            return k
     return k
 
 
@@ -142,8 +141,6 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
     # the cell-ordered copy ``xc`` (slot s holds particle order[s]): a
     # cell's particles are contiguous there, and the same values give the
     # same distances as the caller's array.
-    if limit == 0:
-        return 0
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     px, py, pz = periodic[0], periodic[1], periodic[2]
     xi = xc[0, si]
@@ -196,8 +193,6 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
                         if write:
                             k = _fill_cell(si, xi, yi, zi, x_, y_, z_, a, b, order, Lx, Ly, Lz,
                                            ix, iy, iz, rl2, out, base, k, limit)
-                            if k == limit:
-                                return k
                         else:
                             k += _count_cell(si, xi, yi, zi, x_, y_, z_, a, b, Lx, Ly, Lz, ix,
                                              iy, iz, rl2)
@@ -280,6 +275,31 @@ def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, reach, L,
               a, b - a)
         _sort_row(nbr, a, b)
 
+
+
+@twin
+def neighbor_fill_capped(xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L,
+                         rl2, cap, buf, cnt):
+    """One-pass fill: row i into ``buf[i * cap:(i + 1) * cap]`` (at most
+    ``cap`` entries) and its true length into ``cnt[i]``; the caller checks
+    ``cnt.max() <= cap`` and compacts (:func:`compact_rows`).  Parameters
+    as :func:`neighbor_fill`."""
+    for si in prange(xc.shape[1]):
+        i = order[si]
+        cnt[i] = _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L,
+                       rl2, buf, i * cap, cap)
+
+
+@twin
+def compact_rows(buf, cap, ptr, nbr):
+    """``nbr[ptr[i]:ptr[i + 1]] = buf[i * cap:...]``, each row then sorted
+    (a linear check when it is sorted already)."""
+    for i in prange(ptr.shape[0] - 1):
+        a = ptr[i]
+        m = ptr[i + 1] - a
+        for k in range(m):
+            nbr[a + k] = buf[i * cap + k]
+        _sort_row(nbr, a, a + m)
 
 
 # --- Python layer ------------------------------------------------------------
@@ -432,7 +452,7 @@ def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
     return nl
 
 
-def _lists(xs, grid_, order, start, per, L, inv_L, rl):
+def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     # The count and fill passes over particles binned into grid_ (order,
     # start from the counting sort); a NeighborList less its box fields.
     origin, inv_size, ncell = grid_
@@ -442,13 +462,25 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl):
     xc = np.empty_like(xs)
     gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
-    neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L, inv_L,
-                           rl2, cnt)
     ptr = np.empty(n + 1, np.int64)
-    exclusive_sum(cnt, ptr)
-    nbr = np.empty(int(ptr[n]), np.int32)
-    neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L, inv_L, rl2,
-                          ptr, nbr)
+    nbr = None
+    if cap > 0:  # one pass into rows of a guessed capacity, kept if every row fits
+        buf = np.empty(n * int(cap), np.int32)
+        neighbor_fill_capped.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L,
+                                     inv_L, rl2, int(cap), buf, cnt)
+        if n == 0 or cnt.max() <= cap:
+            exclusive_sum(cnt, ptr)
+            nbr = np.empty(int(ptr[n]), np.int32)
+            compact_rows.pick(n)(buf, int(cap), ptr, nbr)
+        del buf
+    elif cap == 0:  # no guess: count first, so the list's size is known
+        neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L,
+                               inv_L, rl2, cnt)
+    if nbr is None:  # the counts are exact now
+        exclusive_sum(cnt, ptr)
+        nbr = np.empty(int(ptr[n]), np.int32)
+        neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L, inv_L,
+                              rl2, ptr, nbr)
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
     nl.L, nl.inv_L = L, inv_L
@@ -456,7 +488,7 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl):
     return nl
 
 
-def build_in_grid(xs, grid_, cutoff, skin, periodic, L, inv_L):
+def build_in_grid(xs, grid_, cutoff, skin, periodic, L, inv_L, cap=0):
     """The Verlet list of ``xs`` in a given grid (no checks: for a caller
     that keeps its particles in the grid's cell order, :func:`cell_grid`).
 
@@ -478,6 +510,12 @@ def build_in_grid(xs, grid_, cutoff, skin, periodic, L, inv_L):
     periodic : ndarray of bool, shape (3,)
     L, inv_L : ndarray, shape (3,)
         :func:`image_arrays` of the box, in the positions' dtype.
+    cap : int, optional
+        A guess of the longest row (say the last list's plus a margin): the
+        list is then filled in one pass into rows of that capacity and
+        compacted, the count pass skipped; when a row is longer, its true
+        length is known by then and the rows are filled again.  0: count,
+        then fill.
 
     Returns
     -------
@@ -492,6 +530,6 @@ def build_in_grid(xs, grid_, cutoff, skin, periodic, L, inv_L):
     order = np.empty(n, np.int64)
     start = np.empty(ntot + 1, np.int64)
     counting_sort(cid, ntot, order, start)
-    nl = _lists(xs, grid_, order, start, periodic, L, inv_L, cutoff + skin)
+    nl = _lists(xs, grid_, order, start, periodic, L, inv_L, cutoff + skin, cap)
     nl.cutoff, nl.skin, nl.periodic = cutoff, skin, periodic
     return nl
