@@ -4,8 +4,11 @@
 row: fastparticles with its rebuild rule (checked every step, rebuilt after
 skin/2 of motion: LAMMPS's "exact" policy) on 1 and 2 threads, and LAMMPS
 ``lj/cut/omp`` with both policies of :data:`bench.lammps_ref.POLICIES` on the
-same thread counts, alternating so that both see the same load.  LAMMPS rows
-are left out when ``lammps`` is not importable.
+same thread counts, alternating so that both see the same load.  Both start
+from LAMMPS's own initial state (its ``velocity create``: uniform, not
+Gaussian, velocities, so fewer fast atoms and fewer rebuilds than a Gaussian
+start).  LAMMPS rows are left out when ``lammps`` is not importable (then
+fastparticles starts from Gaussian velocities).
 """
 
 import json
@@ -22,8 +25,9 @@ def rows(cells=20, steps=100, repeats=2):
     except ImportError:
         ref = None
     out = []
+    state = ref.lj_initial_state(cells) if ref is not None else None
     for threads in (1, 2):
-        best = max((lj_melt.run(cells, steps, threads) for _ in range(repeats)),
+        best = max((lj_melt.run(cells, steps, threads, state) for _ in range(repeats)),
                    key=lambda r: r["atom_steps_per_s"])
         out.append({"code": "fastparticles", "policy": "exact", **best,
                     "load_1min": os.getloadavg()[0]})

@@ -42,11 +42,16 @@ def melt_scene(cells=20, seed=1, skin=SKIN, x=None, v=None, side=None):
     return s
 
 
-def run(cells=20, steps=100, threads=None):
-    """Atom-steps per second of ``steps`` verlet steps (after one warm step)."""
+def run(cells=20, steps=100, threads=None, state=None):
+    """Atom-steps per second of ``steps`` verlet steps (after one warm step);
+    ``state``: a dict with ``x``, ``v`` (N, 3), ``box_lo``, ``box_hi`` to
+    start from (LAMMPS's, :func:`bench.lammps_ref.lj_initial_state`)."""
     if threads is not None:
         fp.set_threads(threads)
-    s = melt_scene(cells)
+    if state is None:
+        s = melt_scene(cells)
+    else:
+        s = melt_scene(x=state["x"], v=state["v"], side=(state["box_lo"], state["box_hi"]))
     s.step(DT, 1, method="verlet")  # compile, first build
     t0 = time.perf_counter()
     s.step(DT, steps, method="verlet")

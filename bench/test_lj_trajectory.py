@@ -43,7 +43,7 @@ def test_follows_lammps_trajectory(threads):
             # positions wrapped here, unwrapped there: compare minimum images
             dx = np.max(np.abs(_image(s.x - x, box)))
             dv = np.max(np.abs(s.v - v))
-            assert dx < 1e-11 and dv < 1e-10, (step, dx, dv)
+            assert dx < 1e-12 and dv < 1e-11, (step, dx, dv)  # 1e-14, 1e-13 seen
         e1 = s.energy()
     finally:
         fp.set_threads(old)
