@@ -111,7 +111,31 @@ def profile(cells=20, repeats=5, threads=None):
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["profile"]:
+    if sys.argv[1:2] == ["memory"]:
+        print(memory(*[int(v) for v in sys.argv[2:]]))
+    elif sys.argv[1:2] == ["profile"]:
         print(profile(*[int(v) for v in sys.argv[2:]]))
     else:
         print(run(*[int(v) for v in sys.argv[1:]]))
+
+
+def memory(cells=63):
+    """Peak traced memory (numpy's allocations, ``tracemalloc``) of binding
+    the melt's pair stage and taking 10 verlet steps, against the state
+    arrays (x, v, f of the user, the stage's copies) plus the neighbour list
+    (``cells`` 63: 1,000,188 atoms)."""
+    import tracemalloc
+    s = melt_scene(cells)
+    s.step(DT, 1, method="verlet")  # compiled, the list built once
+    tracemalloc.start()
+    s2 = melt_scene(cells)
+    base = tracemalloc.get_traced_memory()[0]
+    s2.step(DT, 10, method="verlet")
+    peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    st = s2.plan().forces[0]
+    n = s2.x.shape[0]
+    state = 3 * s2.x.nbytes  # x, v and f, one copy each
+    nlist = st.nl.nbr.nbytes + st.nl.ptr.nbytes
+    return {"atoms": n, "peak_bytes": peak, "state_bytes": state, "list_bytes": nlist,
+            "peak_over_state_plus_list": peak / (state + nlist)}
