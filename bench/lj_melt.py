@@ -43,7 +43,7 @@ def melt_scene(cells=20, seed=1, skin=SKIN, x=None, v=None, side=None):
 
 
 def run(cells=20, steps=100, threads=None, state=None):
-    """Atom-steps per second of ``steps`` verlet steps (after one warm step);
+    """Atom-steps per second of ``steps`` verlet steps (after 20 warm steps);
     ``state``: a dict with ``x``, ``v`` (N, 3), ``box_lo``, ``box_hi`` to
     start from (LAMMPS's, :func:`bench.lammps_ref.lj_initial_state`)."""
     if threads is not None:
@@ -52,7 +52,9 @@ def run(cells=20, steps=100, threads=None, state=None):
         s = melt_scene(cells)
     else:
         s = melt_scene(x=state["x"], v=state["v"], side=(state["box_lo"], state["box_hi"]))
-    s.step(DT, 1, method="verlet")  # compile, first build
+    # warm: kernels compiled or loaded from the cache, the one-pass build
+    # (from the second list on) loaded too; LAMMPS's setup is not timed either
+    s.step(DT, 20, method="verlet")
     t0 = time.perf_counter()
     s.step(DT, steps, method="verlet")
     wall = time.perf_counter() - t0
@@ -110,15 +112,6 @@ def profile(cells=20, repeats=5, threads=None):
     return out
 
 
-if __name__ == "__main__":
-    if sys.argv[1:2] == ["memory"]:
-        print(memory(*[int(v) for v in sys.argv[2:]]))
-    elif sys.argv[1:2] == ["profile"]:
-        print(profile(*[int(v) for v in sys.argv[2:]]))
-    else:
-        print(run(*[int(v) for v in sys.argv[1:]]))
-
-
 def memory(cells=63):
     """Peak traced memory (numpy's allocations, ``tracemalloc``) of binding
     the melt's pair stage and taking 10 verlet steps, against the state
@@ -139,3 +132,12 @@ def memory(cells=63):
     nlist = st.nl.nbr.nbytes + st.nl.ptr.nbytes
     return {"atoms": n, "peak_bytes": peak, "state_bytes": state, "list_bytes": nlist,
             "peak_over_state_plus_list": peak / (state + nlist)}
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["memory"]:
+        print(memory(*[int(v) for v in sys.argv[2:]]))
+    elif sys.argv[1:2] == ["profile"]:
+        print(profile(*[int(v) for v in sys.argv[2:]]))
+    else:
+        print(run(*[int(v) for v in sys.argv[1:]]))

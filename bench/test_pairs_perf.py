@@ -55,7 +55,7 @@ def threads_set():
 def test_lj_melt(benchmark, cells, threads, threads_set):
     threads_set(threads)
     s = lj_melt.melt_scene(cells)
-    s.step(lj_melt.DT, 1, method="verlet")
+    s.step(lj_melt.DT, 20, method="verlet")  # the one-pass build loaded too
     steps = 100 if cells >= 20 else 20
     rate = run_bench(benchmark, lambda: s.step(lj_melt.DT, steps, method="verlet"),
                      particles=s.x.shape[0], steps=steps, rounds=3,
