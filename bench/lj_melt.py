@@ -68,7 +68,7 @@ def run(cells=20, steps=100, threads=None, state=None):
 
 def profile(cells=20, repeats=5, threads=None):
     """Milliseconds (best wall and CPU time of ``repeats``) of the pair stage's parts on the melt's first state:
-    the list build, one LJ force kernel, the gather/scatter and the rebuild
+    the list build (count + fill, and one pass), one LJ force kernel, the gather/scatter and the rebuild
     test (the stage as the Scene binds it)."""
     from fastparticles.kernels import cells as kc
     from fastparticles.kernels import neighbors as kn
@@ -81,8 +81,13 @@ def profile(cells=20, repeats=5, threads=None):
     f = np.zeros_like(xs)
     rc2, eps, sig = st.lj[0][:3]
 
-    def build():
+    cap = int(1.15 * st.row_max) + 8  # as the stage guesses it from the second build on
+
+    def build():  # count + fill, as the first build
         kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L)
+
+    def build_one_pass():
+        kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L, cap)
 
     def force():
         st._lj(st.xc, st.nl.ptr, st.nl.nbr, st.L, st.inv_L, rc2, eps, sig, st.fc)
@@ -93,11 +98,12 @@ def profile(cells=20, repeats=5, threads=None):
         st._scatter(st.fc, st.rank, f)
 
     def check():
-        kc.moved_beyond(xs, st.x_user_at_build, st.L, st.inv_L, 0.5 * st.skin)
+        kc.moved_beyond(st.xc, st.nl.xs_at_build, st.L, st.inv_L, 0.5 * st.skin)
 
     out = {"atoms": xs.shape[1], "pairs_per_atom": st.nl.nbr.shape[0] / xs.shape[1],
            "threads": fp.get_threads()}
-    for name, fn in (("build", build), ("force", force), ("copies", copies), ("check", check)):
+    for name, fn in (("build", build), ("build_one_pass", build_one_pass), ("force", force),
+                     ("copies", copies), ("check", check)):
         fn()
         ts, cs = [], []
         for _ in range(repeats):

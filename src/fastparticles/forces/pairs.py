@@ -180,17 +180,19 @@ class PairStage(Stage):
             self._sort(xs)
         self._gather(xs, self.order, self.xc)
         nl = self.nl
-        if nl is not None and not kc.moved_beyond(xs, self.x_user_at_build, self.L,
+        # the list's copy of the positions is in slot order, as xc is (a
+        # renewed order drops the list)
+        if nl is not None and not kc.moved_beyond(self.xc, nl.xs_at_build, self.L,
                                                   self.inv_L, 0.5 * self.skin):
             return nl
         if not kc.extent(xs)[0]:
             return None
         # the last list's longest row plus a margin: one pass, no count
         cap = 0 if self.row_max is None else int(1.15 * self.row_max) + 8
+        self.nl = nl = None  # the old list's memory is free for the new one
         self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin, self.periodic,
                                    self.L, self.inv_L, cap)
         self.row_max = int(np.diff(self.nl.ptr).max(initial=0))
-        self.x_user_at_build = xs.copy()
         self.builds += 1
         return self.nl
 
