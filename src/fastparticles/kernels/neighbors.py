@@ -20,17 +20,22 @@ The pipeline of :func:`build`:
    parallel per-block count was not worth its O(blocks x cells) memory.
    ``gather`` then copies the positions into cell order, so the neighbor
    passes read each cell's particles from contiguous memory.
-4. ``neighbor_count`` (parallel), a prefix sum (so the list's size is known
-   before it is filled), ``neighbor_fill`` (parallel): a *full* list, each
-   particle lists every ``j != i`` with ``r^2 < (cutoff + skin)^2``, ``j``
-   ascending.  Of the 27 neighbouring cells, those whose nearest point is
-   beyond ``cutoff + skin`` from the particle are skipped (about a quarter
-   of the distance tests in a liquid).  Rows come out sorted when the
-   particles are stored in cell order; else an insertion sort (the library
-   sort for long rows) sorts them.  Pair kernels then sum each particle's
-   pairs in a fixed order
-   that depends only on the set of pairs: the bits do not depend on the
-   thread count, the cell size or the skin.
+4. The search passes (``kernels.stencil``): ``neighbor_count`` (parallel),
+   a prefix sum (so the list's size is known before it is filled),
+   ``neighbor_fill`` (parallel): a *full* list, each particle lists every
+   ``j != i`` with ``r^2 < (cutoff + skin)^2``, ``j`` ascending.  Each
+   particle searches the cells within ``reach`` cells per axis
+   (``cells.reach``: 1 when the cells are ``cutoff + skin`` wide, 2 for the
+   pair stage's half-width cells), those whose nearest point is beyond
+   ``cutoff + skin`` skipped; along x the cells of a range are consecutive,
+   so their particles are read as one run.  Rows come out sorted when the
+   particles are stored in the grid's cell order; else an insertion sort
+   (the library sort for long rows) sorts them.  With a guess of the
+   longest row (:func:`build_in_grid`'s ``cap``) the count pass is skipped:
+   one pass fills rows of that capacity (``neighbor_fill_capped``), then
+   ``compact_rows``.  Pair kernels sum each particle's pairs in a fixed
+   order that depends only on the set of pairs: the bits do not depend on
+   the thread count, the cell size or the skin.
 
 Distances use the minimum image on periodic axes, ``l -= L * rint(l / L)``,
 written with the precomputed ``1/L`` as ``l - L * rint(l * inv_L)``; on free
@@ -48,191 +53,15 @@ import math
 
 import numpy as np
 
-from .._jit import jit, prange, twin
 # min_image is named here too (neighbors.min_image, as the docstrings say).
 from ._lanes import box_scalars, min_image, separation  # noqa: F401
 # The cell lists, named here too (the build's first steps; see cells.py).
 from .cells import (CELL_MARGIN, MAX_CELLS, axis_cell, bin_particles, box_arrays,  # noqa: F401
                     cell_ids, counting_sort, exclusive_sum, extent, gather, grid,
-                    image_arrays, moved_beyond, wrap)
-
-
-@jit
-def _axis_stencil(x, o, inv, n, per):
-    # Along one axis: the particle's cell, the distinct neighbouring cells
-    # (ascending; never the same cell twice when the axis has fewer than 3
-    # cells) and the gap [m] from the particle to each of them (0 for its
-    # own cell).  The cell is cells.axis_cell's, as in cell_ids.
-    t, c = axis_cell(x, o, inv, n, per)
-    if n == 1:
-        return 1, c, c, c, 0.0, 0.0, 0.0
-    f = min(max(t - c, 0.0), 1.0)
-    size = 1.0 / inv  # n >= 2: a finite, positive extent
-    gl = f * size
-    gr = (1.0 - f) * size
-    if per:
-        if n >= 3:
-            if c == 0:
-                return 3, 0, 1, n - 1, 0.0, gr, gl
-            if c == n - 1:
-                return 3, 0, n - 2, n - 1, gr, gl, 0.0
-            return 3, c - 1, c, c + 1, gl, 0.0, gr
-        g = min(gl, gr)  # two cells: the other one is on both sides
-        if c == 0:
-            return 2, 0, 1, 1, 0.0, g, 0.0
-        return 2, 0, 1, 1, g, 0.0, 0.0
-    if c == 0:
-        return 2, 0, 1, 1, 0.0, gr, 0.0
-    if c == n - 1:
-        return 2, c - 1, c, c, gl, 0.0, 0.0
-    return 3, c - 1, c, c + 1, gl, 0.0, gr
-
-
-@jit
-def _pick(k, a0, a1, a2):
-    if k == 0:
-        return a0
-    if k == 1:
-        return a1
-    return a2
-
-
-@jit
-def _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, out,
-          base, limit):
-    # Visit particle i's neighbouring cells (z, y, x ascending) and test each
-    # particle in them; count (``limit < 0``), or write the ``limit`` hits
-    # (pass 1's count) to ``out[base:base + limit]``.  The count and fill
-    # passes share this code so they agree exactly on which pairs are in.
-    # Positions are read from the cell-ordered copy ``xc`` (slot s holds
-    # particle order[s]; i is in slot si): a cell's particles are contiguous
-    # there, whatever the caller's order, and the same values give the same
-    # distances as ``xs``.
-    nx, ny, nz = ncell[0], ncell[1], ncell[2]
-    xi = xc[0, si]
-    yi = xc[1, si]
-    zi = xc[2, si]
-    kx, x0, x1, x2, gx0, gx1, gx2 = _axis_stencil(xi, origin[0], inv_size[0], nx, periodic[0])
-    ky, y0, y1, y2, gy0, gy1, gy2 = _axis_stencil(yi, origin[1], inv_size[1], ny, periodic[1])
-    kz, z0, z1, z2, gz0, gz1, gz2 = _axis_stencil(zi, origin[2], inv_size[2], nz, periodic[2])
-    # A cell whose nearest point is beyond the list's range is skipped (the
-    # corner and edge cells, often): the margin keeps a cell that rounding
-    # could put a listed pair in.
-    far = np.float64(rl2) * (1 + 16 * CELL_MARGIN)
-    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
-    x_ = xc[0]
-    y_ = xc[1]
-    z_ = xc[2]
-    write = limit >= 0
-    k = 0
-    if limit == 0:
-        return 0
-    for pz in range(kz):
-        bz = _pick(pz, z0, z1, z2) * ny
-        g = _pick(pz, gz0, gz1, gz2)
-        gz = g * g
-        for py in range(ky):
-            by = (bz + _pick(py, y0, y1, y2)) * nx
-            g = _pick(py, gy0, gy1, gy2)
-            gzy = gz + g * g
-            if gzy > far:
-                continue
-            for px in range(kx):
-                g = _pick(px, gx0, gx1, gx2)
-                if gzy + g * g > far:
-                    continue
-                cc = by + _pick(px, x0, x1, x2)
-                for s in range(start[cc], start[cc + 1]):
-                    if s == si:
-                        continue
-                    lx, ly, lz = separation(xi, yi, zi, x_[s], y_[s], z_[s], Lx, Ly, Lz, ix,
-                                            iy, iz)
-                    hit = lx * lx + ly * ly + lz * lz < rl2
-                    if write:
-                        # Store every candidate in the next free slot and
-                        # advance only on a hit (no branch to mispredict:
-                        # about 25% faster).  The pass-1 count says when the
-                        # row is full: stop there, so no store leaves the row.
-                        out[base + k] = order[s]
-                        k += hit
-                        if k == limit:
-                            return k
-                    elif hit:
-                        k += 1
-    return k
-
-
-@jit
-def _sort_row(nbr, a, b):
-    # The row is at most 27 ascending runs (one per cell, index order within
-    # a cell), and cells are visited in ascending linear order: when the
-    # particles are stored in cell order it is sorted already but for the
-    # periodic wrap.  Insertion sort is linear on such rows and needs no
-    # memory; a long, badly mixed row (a dense cluster over several cells)
-    # goes to the library sort, O(n log n).
-    for k in range(a + 1, b):
-        v = nbr[k]
-        m = k - 1
-        if nbr[m] <= v:
-            continue
-        if b - a > 512:
-            nbr[a:b] = np.sort(nbr[a:b])
-            return
-        while m >= a and nbr[m] > v:
-            nbr[m + 1] = nbr[m]
-            m -= 1
-        nbr[m + 1] = v
-
-
-@twin
-def neighbor_count(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, cnt):
-    """Pass 1: number of neighbours of each particle, ``cnt`` (N,) int64.
-
-    Parameters are those of :func:`neighbor_fill`, less ``ptr`` and ``nbr``.
-    """
-    empty = np.zeros(0, np.int32)
-    # Particles taken cell by cell: neighbouring iterations read the same
-    # cells.  Each iteration writes only its own particle's count.
-    for si in prange(xc.shape[1]):
-        i = order[si]
-        cnt[i] = _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L,
-                       rl2, empty, 0, -1)
-
-
-@twin
-def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, ptr,
-                  nbr):
-    """Pass 2: the full neighbor list, ``j`` ascending per particle.
-
-    Parameters
-    ----------
-    xc : ndarray, shape (3, N)
-        Positions [m] in cell order, ``xc[:, s] = xs[:, order[s]]``
-        (:func:`gather`).
-    origin, inv_size : ndarray of float64, shape (3,)
-        The grid, as given to :func:`cell_ids`.
-    order, start : ndarray of int64
-        From :func:`counting_sort`.
-    ncell : ndarray of int64, shape (3,)
-        Cells per axis.
-    periodic : ndarray of bool, shape (3,)
-    L, inv_L : ndarray, shape (3,)
-        Box lengths [m] and inverses [1/m], 0 on free axes.
-    rl2 : float
-        ``(cutoff + skin)^2`` [m^2]; pairs with ``r^2 < rl2`` are listed.
-    ptr : ndarray of int64, shape (N + 1,)
-        Row pointers (prefix sum of :func:`neighbor_count`).
-    nbr : ndarray of int32, shape (ptr[N],)
-        Out: neighbours of i in ``nbr[ptr[i]:ptr[i + 1]]``, ascending.
-    """
-    for si in prange(xc.shape[1]):
-        i = order[si]
-        a = ptr[i]
-        b = ptr[i + 1]
-        _scan(si, i, xc, origin, inv_size, order, start, ncell, periodic, L, inv_L, rl2, nbr, a,
-              b - a)
-        _sort_row(nbr, a, b)
-
+                    image_arrays, moved_beyond, reach, wrap)
+# The search passes, named here too (the build's last steps; see stencil.py).
+from .stencil import (compact_rows, neighbor_count, neighbor_fill,  # noqa: F401
+                      neighbor_fill_capped)
 
 
 # --- Python layer ------------------------------------------------------------
@@ -326,8 +155,16 @@ def cell_order(xs, cell_min, lo=None, hi=None, periodic=None, max_cells=None):
     -------
     order : ndarray of int64, shape (N,)
     """
+    return cell_grid(xs, cell_min, lo, hi, periodic, max_cells)[0]
+
+
+def cell_grid(xs, cell_min, lo=None, hi=None, periodic=None, max_cells=None):
+    """:func:`cell_order` and its grid ``(origin, inv_size, ncell)`` (for
+    :func:`build_in_grid`)."""
     _, _, lo_, hi_, per, max_cells = _check(xs, cell_min, 0.0, lo, hi, periodic, max_cells)
-    return bin_particles(xs, float(cell_min), lo_, hi_, per, max_cells)[2]
+    origin, inv_size, order, _, ncell = bin_particles(xs, float(cell_min), lo_, hi_, per,
+                                                      max_cells)
+    return order, (origin, inv_size, ncell)
 
 
 def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
@@ -372,18 +209,89 @@ def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
     rl = cutoff + skin
     origin, inv_size, order, start, ncell = bin_particles(xs, rl, lo_, hi_, per, max_cells)
     L, inv_L = image_arrays(lo_, hi_, per, xs.dtype)
+    nl = _lists(xs, (origin, inv_size, ncell), order, start, per, L, inv_L, rl)
+    nl.cutoff, nl.skin, nl.lo, nl.hi, nl.periodic = cutoff, skin, lo_, hi_, per
+    return nl
+
+
+def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
+    # The count and fill passes over particles binned into grid_ (order,
+    # start from the counting sort); a NeighborList less its box fields.
+    origin, inv_size, ncell = grid_
+    n = xs.shape[1]
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
+    reach_ = reach(rl, inv_size)
     xc = np.empty_like(xs)
     gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
-    neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, L, inv_L, rl2, cnt)
     ptr = np.empty(n + 1, np.int64)
-    exclusive_sum(cnt, ptr)
-    nbr = np.empty(int(ptr[n]), np.int32)
-    neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, L, inv_L, rl2, ptr, nbr)
+    nbr = None
+    if cap > 0:  # one pass into rows of a guessed capacity, kept if every row fits
+        buf = np.empty(n * int(cap), np.int32)
+        neighbor_fill_capped.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L,
+                                     inv_L, rl2, int(cap), buf, cnt)
+        if n == 0 or cnt.max() <= cap:
+            exclusive_sum(cnt, ptr)
+            nbr = np.empty(int(ptr[n]), np.int32)
+            compact_rows.pick(n)(buf, int(cap), ptr, nbr)
+        del buf
+    elif cap == 0:  # no guess: count first, so the list's size is known
+        neighbor_count.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L,
+                               inv_L, rl2, cnt)
+    if nbr is None:  # the counts are exact now
+        exclusive_sum(cnt, ptr)
+        nbr = np.empty(int(ptr[n]), np.int32)
+        neighbor_fill.pick(n)(xc, origin, inv_size, order, start, ncell, per, reach_, L, inv_L,
+                              rl2, ptr, nbr)
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
-    nl.cutoff, nl.skin, nl.lo, nl.hi, nl.periodic = cutoff, skin, lo_, hi_, per
     nl.L, nl.inv_L = L, inv_L
     nl.xs_at_build = xs.copy()
+    return nl
+
+
+def build_in_grid(xs, grid_, cutoff, skin, periodic, L, inv_L, cap=0):
+    """The Verlet list of ``xs`` in a given grid (no checks: for a caller
+    that keeps its particles in the grid's cell order, :func:`cell_grid`).
+
+    Rows are ascending; when ``xs`` is in the cell order of ``grid_`` (no
+    particle has left the cell it was sorted into) they come out so without
+    a sort, and each one that has left costs a few insertion steps.  The
+    grid stays valid while particles move: on a free axis the particles
+    beyond it are binned into its first or last cells (correct, slower as
+    they pile up), so the caller re-sorts after large displacements.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (3, N)
+        Positions [m], finite.
+    grid_ : tuple
+        ``(origin, inv_size, ncell)`` from :func:`cell_grid`.
+    cutoff, skin : float
+        [m]; any size relative to the cells (``reach`` cells are searched).
+    periodic : ndarray of bool, shape (3,)
+    L, inv_L : ndarray, shape (3,)
+        :func:`image_arrays` of the box, in the positions' dtype.
+    cap : int, optional
+        A guess of the longest row (say the last list's plus a margin): the
+        list is then filled in one pass into rows of that capacity and
+        compacted, the count pass skipped; when a row is longer, its true
+        length is known by then and the rows are filled again.  0: count,
+        then fill.
+
+    Returns
+    -------
+    NeighborList
+        Without ``lo``, ``hi`` (the caller's box).
+    """
+    origin, inv_size, ncell = grid_
+    n = xs.shape[1]
+    ntot = int(ncell.prod())
+    cid = np.empty(n, np.int64)
+    cell_ids.pick(n)(xs, origin, inv_size, ncell, periodic, cid)
+    order = np.empty(n, np.int64)
+    start = np.empty(ntot + 1, np.int64)
+    counting_sort(cid, ntot, order, start)
+    nl = _lists(xs, grid_, order, start, periodic, L, inv_L, cutoff + skin, cap)
+    nl.cutoff, nl.skin, nl.periodic = cutoff, skin, periodic
     return nl
