@@ -257,3 +257,37 @@ def test_every_pair_key_with_every_bad_value(section, key, dtype):
                        for p in str(e).splitlines()), str(e)
             continue
         assert np.isfinite(scene.x).all() and scene.n == 8 and scene.box is not None
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".h5", ".pvd"])
+def test_every_output_format_carries_radius_back_to_load_and_render(tmp_path, suffix):
+    # Only VTK carried radius: npz/h5 outputs dropped it, so render drew
+    # beads as dots.  Every format now stores it and fp.load_trajectory / the
+    # reader return it; render sizes its markers by it.
+    pytest.importorskip({".h5": "h5py", ".pvd": "meshio"}.get(suffix, "numpy"))
+    p = tmp_path / "beads.toml"
+    p.write_text('[run]\ndt = 1e-3\nsteps = 4\nrecord_every = 2\n[contact]\nstiffness = 400.0\n'
+                 '[[particles]]\nkind = "grid"\nshape = [3, 2, 1]\nspacing = 0.5\nradius = 0.2\n'
+                 '[[particles]]\nkind = "grid"\nshape = [2, 1, 1]\nspacing = 0.5\n'
+                 'origin = [0.0, 0.0, 2.0]\nradius = 0.125\n')
+    out = tmp_path / f"beads{suffix}"
+    r = subprocess.run([sys.executable, "-m", "fastparticles.cli", "run", str(p), "--out",
+                        str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    from fastparticles.outputs.read import load
+    assert load(out).radius.tolist() == [0.2] * 6 + [0.125] * 2
+    from fastparticles import render as rnd
+    pytest.importorskip("matplotlib")
+    sizes = rnd._marker_sizes(np.array([0.2, 0.125]), [(0.0, 1.0)] * 3, 5.0)
+    assert sizes[0] / sizes[1] == pytest.approx((0.2 / 0.125) ** 2)
+    png = tmp_path / "beads.png"
+    rnd.render(out, png)
+    assert png.stat().st_size > 0
+
+
+def test_a_bad_radius_in_an_output_is_refused(tmp_path):
+    from fastparticles.outputs.read import load
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, t=np.zeros(1), x=np.zeros((1, 2, 3)), radius=np.array([0.1, -1.0]))
+    with pytest.raises(ValueError, match="'radius' must be"):
+        load(bad)

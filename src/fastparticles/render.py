@@ -91,7 +91,17 @@ def _progress(total, show):
                      dynamic_ncols=True)
 
 
-def _figure(xs, keep, springs, frame, limits, size, elev, azim):
+def _marker_sizes(radius, limits, size):
+    """Scatter sizes [points^2] that draw spheres of ``radius`` [m] about to
+    scale: the axes' box spans about 0.55 of the figure's ``size`` inches (72
+    points each) for the widest axis range (the 3D projection shrinks it by a
+    varying amount, so this is approximate)."""
+    span = max(hi - lo for lo, hi in limits) or 1.0
+    per_metre = 0.55 * size * 72.0 / span
+    return np.maximum((2.0 * radius * per_metre) ** 2, 0.5)
+
+
+def _figure(xs, keep, springs, frame, limits, size, elev, azim, radius=None):
     """The 3D figure of frame ``frame`` of ``xs`` (K, N, 3): particles ``keep``
     coloured by height, springs as lines; returns (fig, ax, points, lines or
     None, the label text), which ``render`` updates per frame."""
@@ -110,7 +120,8 @@ def _figure(xs, keep, springs, frame, limits, size, elev, azim):
         axis.set_major_locator(MaxNLocator(nbins=4))
     ax.tick_params(labelsize=8)
     ax.set_box_aspect((1, 1, 1))
-    dot = max(0.5, min(12.0, 3000.0 / max(len(keep), 1)))
+    dot = (max(0.5, min(12.0, 3000.0 / max(len(keep), 1))) if radius is None
+           else _marker_sizes(radius[keep], limits, size))
     x0 = xs[frame][keep]
     pts = ax.scatter(x0[:, 0], x0[:, 1], x0[:, 2], s=dot, c=x0[:, 2], cmap="viridis",
                      vmin=limits[2][0], vmax=limits[2][1], depthshade=True, linewidths=0)
@@ -179,7 +190,9 @@ def render(result, out, frame=None, max_points=20_000, max_frames=120, fps=20, s
     limits = _axes_limits(res.x[:, keep]) if n else [(-1, 1)] * 3
     title = os.path.basename(str(res.meta.get("scene", result)))
 
-    fig, ax, pts, lines, label = _figure(res.x, keep, springs, frame, limits, size, elev, azim)
+    radius = res.radius if res.radius is not None and np.any(res.radius > 0) else None
+    fig, ax, pts, lines, label = _figure(res.x, keep, springs, frame, limits, size, elev, azim,
+                                         radius)
     moving = [a for a in (lines, pts) if a is not None]
 
     def update(j):

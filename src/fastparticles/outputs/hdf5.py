@@ -33,6 +33,8 @@ class _Hdf5(_Writer):
             self.sets["energy"] = f.create_dataset("energy", (0, 3), np.float64,
                                                    maxshape=(None, 3), chunks=(1024, 3))
         f.create_dataset("springs", data=self.springs)
+        if self.radius is not None:
+            f.create_dataset("radius", data=self.radius)
         f.attrs["meta"] = self.meta
         f.swmr_mode = True
 

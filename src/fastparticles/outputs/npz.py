@@ -29,6 +29,8 @@ class _Npz(_Writer):
             arrays["v"] = np.array(self.v, self.dtype).reshape(-1, self.n, 3)
         if self.record_energy:
             arrays["energy"] = np.array(self.e, np.float64).reshape(-1, 3)
+        if self.radius is not None:
+            arrays["radius"] = self.radius
         with open(self.tmp, "wb") as fh:
             np.savez(fh, **arrays)
             fh.flush()

@@ -16,7 +16,8 @@ from .targets import format_for, frames_dir, need
 @dataclass
 class Result:
     """A run output read back: ``t`` (K,) [s], ``x`` (K, N, 3) [m], ``v`` or
-    None, ``springs`` (M, 2), ``meta`` (dict), ``energy`` (K, 3) [J] or None."""
+    None, ``springs`` (M, 2), ``meta`` (dict), ``energy`` (K, 3) [J] or None,
+    ``radius`` (N,) [m] or None (written when the scene's particles have radii)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -24,6 +25,19 @@ class Result:
     springs: np.ndarray
     meta: dict
     energy: Optional[np.ndarray] = None
+    radius: Optional[np.ndarray] = None
+
+
+def _radius(r, n, path):
+    """A stored radius array, checked: (N,) finite reals >= 0 (an output is
+    read back by render and by users: a bad one is refused, not drawn)."""
+    if r is None:
+        return None
+    r = np.asarray(r)
+    if r.dtype.kind != "f" or r.shape != (n,) or not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise ValueError(f"{path}: 'radius' must be ({n},) finite reals >= 0, got "
+                         f"{r.dtype} {r.shape}")
+    return r
 
 
 def load(path):
@@ -47,17 +61,21 @@ def load(path):
                          frames_dir(index))
     if fmt == "npz":
         with np.load(path) as d:
-            return Result(d["t"], d["x"], d["v"] if "v" in d else None,
+            x = d["x"]
+            return Result(d["t"], x, d["v"] if "v" in d else None,
                           d["springs"] if "springs" in d else np.zeros((0, 2), np.int64),
                           json.loads(str(d["meta"])) if "meta" in d else {},
-                          d["energy"] if "energy" in d else None)
+                          d["energy"] if "energy" in d else None,
+                          _radius(d["radius"] if "radius" in d else None, x.shape[1], path))
     h5py = need("h5py", "hdf5", "reading an HDF5 output")
     with h5py.File(path, "r", swmr=True) as f:
         k = f["t"].shape[0]  # x may be one record ahead of t while a run writes
         return Result(f["t"][:k], f["x"][:k], f["v"][:k] if "v" in f else None,
                       f["springs"][()] if "springs" in f else np.zeros((0, 2), np.int64),
                       json.loads(f.attrs.get("meta", "{}")),
-                      f["energy"][:k] if "energy" in f else None)
+                      f["energy"][:k] if "energy" in f else None,
+                      _radius(f["radius"][()] if "radius" in f else None, f["x"].shape[1],
+                              path))
 
 
 def _load_pvd(index, meta_file, folder):
@@ -67,7 +85,7 @@ def _load_pvd(index, meta_file, folder):
     base = os.path.dirname(os.path.abspath(index))
     folder = os.path.realpath(folder)
     sets = ET.parse(index).getroot().iter("DataSet")
-    t, x, v, springs = [], [], [], np.zeros((0, 2), np.int64)
+    t, x, v, springs, radius = [], [], [], np.zeros((0, 2), np.int64), None
     for ds in sets:
         name = ds.get("file") or ""
         if os.path.isabs(name) or ".." in re.split(r"[/\\]", name):
@@ -81,6 +99,8 @@ def _load_pvd(index, meta_file, folder):
         x.append(mesh.points)
         if "velocity" in mesh.point_data:
             v.append(mesh.point_data["velocity"])
+        if radius is None and "radius" in mesh.point_data:
+            radius = _radius(mesh.point_data["radius"], len(mesh.points), index)
         for block in mesh.cells:
             if block.type == "line":
                 springs = block.data.astype(np.int64)
@@ -95,4 +115,4 @@ def _load_pvd(index, meta_file, folder):
     energy = meta.pop("frame_energy", None)
     energy = np.array(energy, np.float64).reshape(-1, 3) if energy is not None else None
     return Result(np.array(t, np.float64), np.array(x), np.array(v) if v else None, springs,
-                  meta, energy)
+                  meta, energy, radius)
