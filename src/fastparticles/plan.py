@@ -135,6 +135,11 @@ class Plan:
         return self.planes is not None
 
     @property
+    def may_raise(self):
+        """Whether evaluating the derivative may raise (``Stage.may_raise``)."""
+        return any(st.may_raise for st in self.forces)
+
+    @property
     def velocity_dependent(self):
         """Whether some force reads v (drag, spring damping, force fields)."""
         return any(st.velocity_dependent for st in self.forces)
@@ -246,9 +251,14 @@ class Plan:
     def v_rest(self, dt):
         """Normal speed below which a contact is resting: the speed gravity
         adds in two steps, so a particle at rest stays put."""
+        last = self.cache.get("v_rest")
+        if last is not None and last[0] == dt:  # per step: cached (~10 us of Python)
+            return last[1]
         g = 0.0 if self.gravity is None else math.hypot(*(float(c) for c in self.gravity))
         with np.errstate(over="ignore"):
-            return self.dtype.type(min(2.0 * g * dt, np.finfo(self.dtype).max))
+            v = self.dtype.type(min(2.0 * g * dt, np.finfo(self.dtype).max))
+        self.cache["v_rest"] = (dt, v)
+        return v
 
     def after_step(self, xs, vs, dt, drift=0.0):
         """Collisions with every plane, after each step of every method;

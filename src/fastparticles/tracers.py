@@ -32,6 +32,7 @@ class FieldSystem:
     rows = 3
     second_order = False
     alters_state = False
+    may_raise = True  # the user's field
     fusable = False  # no fused particle kernels apply (no masses)
     independent = False
     velocity_dependent = False

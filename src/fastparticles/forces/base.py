@@ -147,6 +147,10 @@ class Stage:
     couples = False
     time_dependent = False
     velocity_dependent = False
+    #: Whether evaluating the force may raise (it calls user code, or
+    #: allocates as it goes): methods then keep the state whole until the
+    #: step's last evaluation (Verlet writes to scratch arrays first).
+    may_raise = False
     #: Whether implicit Euler's operator (``Plan.implicit_operator``) carries
     #: this force's Jacobian; the others it takes explicitly, through f0, and
     #: their stiffness then limits its step (``stability``).

@@ -59,6 +59,7 @@ class FieldsStage(Stage):
     """Every force field of the scene, one kernel launch each, in order."""
 
     name = "force_fields"
+    may_raise = True  # user functions
     time_dependent = True
     velocity_dependent = True
 

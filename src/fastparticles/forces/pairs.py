@@ -105,6 +105,7 @@ class PairStage(Stage):
 
     name = "pairs"
     couples = True
+    may_raise = True  # user pair functions; the list is rebuilt (allocates) as it goes
 
     def __init__(self, lj, contacts, users, model):
         dt, n = model.dtype, model.n

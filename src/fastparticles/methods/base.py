@@ -8,7 +8,8 @@ A method never computes a force.  It steps a *system*, an object with
 - capability flags: ``fusable`` (the plan's fused kernels apply: particles
   with mass), ``independent`` (no force couples particles or depends on
   time: the whole run may be one fused pass), ``alters_state`` (whether
-  ``after_step`` may change the state), ``velocity_dependent`` (forces read v);
+  ``after_step`` may change the state), ``velocity_dependent`` (forces read v),
+  ``may_raise`` (a derivative evaluation may raise: user code);
 - ``pack(state, y)`` / ``unpack(y, state)``: state <-> ``y`` of shape
   (rows, n); ``rhs(t, y, dy)``: ``dy = F(y, t)``, the notes' derivative;
 - ``before_step(state)`` (pins), ``after_step(state, dt, drift)`` (planes);
@@ -58,6 +59,7 @@ class ParticleSystem:
         self.independent = plan.independent
         # Forces that read v: the Verlet step evaluates them at a predicted v.
         self.velocity_dependent = plan.velocity_dependent
+        self.may_raise = plan.may_raise
 
     def pack(self, state, y):
         y[:3] = state.xs

@@ -167,8 +167,16 @@ class Verlet(Method):
         if not data.get(self._FRESH, False):
             system.accel(state.xs, state.vs, t, a)
         data[self._FRESH] = False
-        krk.verlet_drift_to.pick(system.n)(state.xs, state.vs, a, h, x1, vh, vp)
-        system.accel(x1, vp, t + dt, a)
-        krk.verlet_commit.pick(system.n)(state.xs, state.vs, x1, vh, a, h)
+        if system.may_raise:
+            krk.verlet_drift_to.pick(system.n)(state.xs, state.vs, a, h, x1, vh, vp)
+            system.accel(x1, vp, t + dt, a)
+            krk.verlet_commit.pick(system.n)(state.xs, state.vs, x1, vh, a, h)
+        else:
+            # Nothing can raise between the two halves: in place, the same
+            # operations (so the same bits) with two fewer (3, N) arrays to
+            # write and read.
+            krk.verlet_drift.pick(system.n)(state.xs, state.vs, a, h, vp)
+            system.accel(state.xs, vp, t + dt, a)
+            krk.verlet_kick.pick(system.n)(state.vs, a, h)
         # a(x1) is the next a0 exactly when forces ignore v and nothing moves x.
         data[self._FRESH] = not (system.velocity_dependent or system.alters_state)
