@@ -178,6 +178,22 @@ class Stepping:
             integ.advance(self._system(), self._state, dt, n, check_every=check_every)
         return self
 
+    def _run_args(self, t_end, dt, method, record_every, record_v, rtol, atol, check_every,
+                  max_steps):
+        """:meth:`run`'s arguments, checked (nothing changes before)."""
+        t_end = _checks.scalar(t_end, "t_end")
+        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
+        integ = methods.get(method)
+        if integ.adaptive:
+            rtol, atol = _tolerances(rtol, atol)
+        if record_every is not None:
+            record_every = _checks.count(record_every, "record_every", low=1)
+        if not isinstance(record_v, (bool, np.bool_)):
+            raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
+        check_every = self._check_every(check_every)
+        max_steps = _checks.count(max_steps, "max_steps", low=1)
+        return t_end, dt, integ, rtol, atol, record_every, check_every, max_steps
+
     @exclusive
     def run(self, t_end: float, dt: float = 1e-3, method: str = methods.DEFAULT,
             record_every: int | None = None, record_v: bool = False, rtol: float = 1e-6,
@@ -207,17 +223,8 @@ class Stepping:
         a ValueError naming dt, and an adaptive run stops with
         InstabilityError after that many accepted steps.
         """
-        t_end = _checks.scalar(t_end, "t_end")
-        dt = _checks.scalar(dt, "dt", low=0.0, low_open=True)
-        integ = methods.get(method)
-        if integ.adaptive:
-            rtol, atol = _tolerances(rtol, atol)
-        if record_every is not None:
-            record_every = _checks.count(record_every, "record_every", low=1)
-        if not isinstance(record_v, (bool, np.bool_)):
-            raise TypeError(f"record_v: must be True or False, got {type(record_v).__name__}")
-        check_every = self._check_every(check_every)
-        max_steps = _checks.count(max_steps, "max_steps", low=1)
+        t_end, dt, integ, rtol, atol, record_every, check_every, max_steps = self._run_args(
+            t_end, dt, method, record_every, record_v, rtol, atol, check_every, max_steps)
         st = self._state
         if t_end < st.t:
             raise ValueError(f"t_end: must be >= the scene's time t = {st.t!r}, got {t_end!r}")
