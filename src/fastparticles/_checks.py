@@ -78,6 +78,23 @@ def points(value, name, dtype, n=None):
     return arr
 
 
+def points_t(value, name, dtype, n=None):
+    """:func:`points`, returned transposed: the (3, n) structure-of-arrays
+    copy the state keeps, made in one pass (no (n, 3) copy beside it)."""
+    desc = "(n, 3)" if n is None else f"({n}, 3)"
+    arr = _as_array(value, name)
+    if arr.ndim != 2 or arr.shape[-1] != 3 or (n is not None and arr.shape[0] != n):
+        raise ValueError(f"{name}: must have shape {desc}, got shape {arr.shape}")
+    out = np.empty((3, arr.shape[0]), dtype)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out[...] = arr.T
+    if not np.all(np.isfinite(out)):
+        d, i = np.argwhere(~np.isfinite(out))[0]
+        raise ValueError(f"{name}: must be finite in {np.dtype(dtype).name}; "
+                         f"found a NaN, inf or out-of-range value at index ({int(i)}, {int(d)})")
+    return out
+
+
 def vec3(value, name, dtype=np.float64):
     """A finite 3-vector, as a float array of shape (3,)."""
     return real_array(value, name, dtype, "(3,)", ndim=1, last=3)

@@ -97,9 +97,10 @@ class Scene(Stepping, Checkpoints):
             ``r_i + r_j``; planes stop the surface, not the centre); 0: a point.
         """
         dt = self._dtype
-        pos = _checks.points(x, "x", dt)
-        k = pos.shape[0]
-        vel = np.zeros_like(pos) if v is None else _checks.points(v, "v", dt, n=k)
+        # (3, k), as the state keeps them: no (k, 3) copy is held beside them.
+        pos = _checks.points_t(x, "x", dt)
+        k = pos.shape[1]
+        vel = None if v is None else _checks.points_t(v, "v", dt, n=k)
         m, inv = _checks.masses(mass, "mass", k, dt)
         rad = _checks.radii(radius, "radius", k, dt)
         check_domain(self._model, radius_max=float(rad.max()) if k else 0.0)  # Contact's range
@@ -109,7 +110,7 @@ class Scene(Stepping, Checkpoints):
         model.mass = np.concatenate([model.mass, m]) if n0 else m
         model.inv_mass = np.concatenate([model.inv_mass, inv]) if n0 else inv
         model.pinned = np.concatenate([model.pinned, np.zeros(k, bool)])
-        model.radius = np.concatenate([model.radius, rad])
+        model.radius = np.concatenate([model.radius, rad]) if n0 else rad
         self._changed()
         return np.arange(n0, n0 + k, dtype=np.int64)
 

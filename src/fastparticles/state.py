@@ -62,10 +62,18 @@ class State:
             self._scratch[key] = arr
         return arr
 
-    def grow(self, x_new, v_new):
-        """Append particles (rows of (k, 3) arrays); reallocates."""
+    def grow(self, x_new, v_new=None):
+        """Append particles: ``x_new``, ``v_new`` (3, k) C-contiguous arrays in
+        the state's dtype (``v_new`` None: at rest).  The first particles'
+        arrays are adopted, not copied; later ones reallocate."""
         self.scan_max = None
-        self.xs = np.ascontiguousarray(np.concatenate([self.xs, x_new.T], axis=1))
-        self.vs = np.ascontiguousarray(np.concatenate([self.vs, v_new.T], axis=1))
+        k = x_new.shape[1]
+        if v_new is None:
+            v_new = np.zeros((3, k), self.xs.dtype)
+        if self.xs.shape[1] == 0:
+            self.xs, self.vs = x_new, v_new
+        else:
+            self.xs = np.concatenate([self.xs, x_new], axis=1)
+            self.vs = np.concatenate([self.vs, v_new], axis=1)
         self.f = np.zeros_like(self.xs)
         self._scratch.clear()
