@@ -291,3 +291,16 @@ def test_a_bad_radius_in_an_output_is_refused(tmp_path):
     np.savez(bad, t=np.zeros(1), x=np.zeros((1, 2, 3)), radius=np.array([0.1, -1.0]))
     with pytest.raises(ValueError, match="'radius' must be"):
         load(bad)
+
+
+def test_validate_names_the_box_and_the_pair_forces():
+    # It said "0 planes" and nothing else for an LJ liquid in a periodic box.
+    import pathlib
+    ex = pathlib.Path(__file__).resolve().parent.parent / "examples"
+    r = subprocess.run([sys.executable, "-m", "fastparticles.cli", "validate",
+                        str(ex / "lj_liquid.toml"), str(ex / "granular.toml")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lj, gran = r.stdout.splitlines()
+    assert "a periodic box, Lennard-Jones pairs;" in lj and "contact" not in lj
+    assert "sphere contact;" in gran and "box" not in gran

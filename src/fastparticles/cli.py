@@ -170,9 +170,13 @@ def _validate(args):
             bad += 1
             continue
         n = sum(b["size"] for b in spec.particles)
+        extra = "".join(f", {what}" for what, there in (
+            ("a periodic box" if spec.box and any(spec.box.get("periodic", ())) else "a box",
+             spec.box), ("Lennard-Jones pairs", spec.lennard_jones),
+            ("sphere contact", spec.contact)) if there)
         print(f"{path}: ok ({n} particles in {len(spec.particles)} blocks, "
-              f"{len(spec.planes)} planes; {spec.run.method}, {spec.run.n_steps()} steps "
-              f"of {spec.run.dt:g} s)")
+              f"{len(spec.planes)} planes{extra}; {spec.run.method}, {spec.run.n_steps()} "
+              f"steps of {spec.run.dt:g} s)")
     return 2 if bad else 0
 
 
