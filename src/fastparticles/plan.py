@@ -16,12 +16,14 @@ import math
 
 import numpy as np
 
+from . import _jit
 from .forces import bind_stages
 from .kernels import cells as kcells
 from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused
 from .kernels import guard as kguard
+from .kernels import stepping as kstep
 from .planes import PlaneSet as _Planes
 
 __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
@@ -33,6 +35,15 @@ __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
 #: costs more than the second square root and division saves
 #: (``bench/spring_layouts.py``, docs/performance-springs.md).  Same bits.
 STAGED_SPRINGS = (1_000, 500_000)
+
+#: Whether fixed-step methods run their chunks of steps as one compiled call
+#: where the scene allows (:meth:`Plan.compiled_chunk`); False: every step
+#: from Python, as before (same bits either way; tests compare the two).
+COMPILED = True
+
+#: Particle count from which the compiled chunks call the parallel copies of
+#: the kernels (docs/performance-springs.md, "Compiled stepping").
+COMPILED_PARALLEL_MIN = 2_000
 
 #: The planes as the adaptive method's contact events take them (``planes``: the
 #: record ``(pp, pn, kr, mu)`` of ``kernels.contacts``, the Plan's stored one).
@@ -310,6 +321,58 @@ class Plan:
             self.after_step(xs, vs, dt, dt if symplectic else 0.0)
         elif self.wrap is not None:
             self._wrap(xs, *self.wrap)
+
+    def compiled_chunk(self, spec, work, xs, vs, f, dt):
+        """A runner of whole chunks of fixed steps in one compiled call
+        (``kernels.stepping``), or None where this scene does not qualify
+        (then the method steps from Python).
+
+        Qualifies: :data:`COMPILED`, every force in the one-pass kernel
+        (gravity, drag, springs), no sphere radii and no periodic wrap; pins
+        and planes are taken inside.  ``spec`` is the method's
+        ``(kind, A, b, used, symplectic, drift)`` (``stepping.TABLEAU``,
+        ``UPDATE`` or ``VERLET``; ``drift`` [s] the contact drift);
+        ``work`` its work arrays.  The runner ``run(steps, fresh)`` takes
+        ``steps`` steps and returns Verlet's reuse flag (``fresh`` in).
+        """
+        if not (COMPILED and self.one_pass) or self.radius is not None or self.wrap is not None:
+            return None
+        kind, A, b, used, symplectic, drift = spec
+        ty = self.dtype.type
+        pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
+        csr = self._csr if self._one_pass is not None else self._one_pass_csr()
+        scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
+                 pins.astype(np.int64), self.planes_record, self.v_rest(dt))
+        par = self.n >= COMPILED_PARALLEL_MIN
+        if _jit.FORCE is not None:  # the tests' switch of every kernel's copy
+            par = _jit.FORCE == "parallel"
+        h, d = ty(dt), ty(drift * dt)
+        if kind == kstep.TABLEAU:
+            y0, y, k = work
+
+            def run(steps, fresh):
+                kstep.tableau_chunk(par, steps, xs, vs, f, y0, y, k, A, b, used, h, scene, d)
+                return fresh
+        elif kind == kstep.UPDATE:
+            (a,) = work
+
+            def run(steps, fresh):
+                kstep.update_chunk(par, steps, xs, vs, f, a, h, symplectic, scene)
+                return fresh
+        else:
+            a, x1, vh, vp = work
+            reuse = not (self.velocity_dependent or self.planes is not None)
+
+            def run(steps, fresh):
+                return kstep.verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp,
+                                          h, scene, d)
+        return run
+
+    def _one_pass_csr(self):
+        # The one-pass kernel's CSR where the plan chose the staged
+        # derivative for its per-step launches (same bits: STAGED_SPRINGS).
+        sp = self.springs
+        return (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t)
 
     def contacts(self):
         """The planes for contact events (:class:`Contacts`), or None (also

@@ -27,6 +27,7 @@ import numpy as np
 
 from .. import stability
 from ..guard import CHECK_EVERY, Guard
+from ..kernels import stepping as kstep
 from .registry import first_order_names, get, names
 
 __all__ = ["Method", "ParticleSystem", "Stages", "flat", "record_times", "step_count",
@@ -92,6 +93,15 @@ class ParticleSystem:
 
     def fused_update(self, state, a, dt, symplectic):
         self.plan.fused_update(state.xs, state.vs, a, dt, symplectic)
+
+    def compiled_chunk(self, method, state, dt):
+        """A runner of whole chunks of ``method``'s fixed steps in one
+        compiled call (``Plan.compiled_chunk``), or None (steps from Python)."""
+        got = method.compiled_spec(self, state)
+        if got is None:
+            return None
+        spec, work = got
+        return self.plan.compiled_chunk(spec, work, state.xs, state.vs, self.f, dt)
 
     def contacts(self):
         return self.plan.contacts()
@@ -193,6 +203,24 @@ class Method:
         """Called once before a run of generic steps (methods with caches
         reset them)."""
 
+    def compiled_spec(self, system, state):
+        """``(spec, work)`` for a compiled chunk of steps
+        (``system.compiled_chunk``), or None where the method has no compiled
+        loop: ``spec = (kind, A, b, used, symplectic, drift)`` with ``kind``
+        a code of ``kernels.stepping``, ``work`` the loop's work arrays.
+        Here: the Euler update of a fused method on coupled particles."""
+        if self.fused_flag is None:
+            return None
+        return ((kstep.UPDATE, None, None, 0, self.fused_flag, self.contact_drift),
+                (state.scratch("a"),))
+
+    def compiled_flag(self, state):
+        """The per-run flag a compiled chunk carries in (Verlet's reuse)."""
+        return False
+
+    def set_compiled_flag(self, state, flag):
+        """Store the flag a compiled chunk returned."""
+
     def advance(self, system, state, dt, n, check_every=CHECK_EVERY, guard=None):
         """Take ``n`` steps of ``dt``; ``state.t`` ends at ``t0 + n dt``.
 
@@ -216,12 +244,19 @@ class Method:
         if not (fused or update):
             self.begin(system, state)
         step = self._update_step if update else self._generic_step
+        # One compiled call per chunk where the system offers one (a system
+        # without the hook, e.g. tracers' flow field, steps from Python).
+        compiled = None if fused else getattr(system, "compiled_chunk", None)
+        run = compiled(self, state, dt) if compiled is not None else None
         done = 0
         while done < n:
             c = n - done if guard is None else guard.chunk(n - done)
             if fused:
                 system.before_step(state)
                 self._free_chunk(system, state, dt, c, t0, done, guard)
+            elif run is not None:
+                # No user code runs inside, so nothing can raise mid-chunk.
+                self.set_compiled_flag(state, run(c, self.compiled_flag(state)))
             else:
                 for i in range(done, done + c):
                     step(system, state, t0 + i * dt, dt)

@@ -5,6 +5,7 @@ import numpy as np
 
 from ..kernels import linalg
 from ..kernels import rk as krk
+from ..kernels import stepping as kstep
 from .base import Method, Stages, flat
 from .registry import register
 
@@ -46,6 +47,14 @@ class ExplicitRK(Method):
         if t is None:
             t = self._build(dtype)
         return t
+
+    def compiled_spec(self, system, state):
+        # Euler's coupled path is the fused update (Method.compiled_spec).
+        if self.fused_flag is not None:
+            return super().compiled_spec(system, state)
+        A, b, _ = self.tableau(system.dtype)
+        w = Stages(system, state, self.name, b.shape[0])
+        return ((kstep.TABLEAU, A, b, self._used, False, self.contact_drift), (w.y0, w.y, w.k))
 
     def step(self, system, state, t, dt):
         A, b, c = self.tableau(system.dtype)
@@ -153,6 +162,16 @@ class Verlet(Method):
 
     def begin(self, system, state):
         state.method_data[self._FRESH] = False
+
+    def compiled_spec(self, system, state):
+        work = tuple(state.scratch(k) for k in ("a", "verlet.x1", "verlet.vh", "verlet.vp"))
+        return (kstep.VERLET, None, None, 0, False, self.contact_drift), work
+
+    def compiled_flag(self, state):
+        return state.method_data.get(self._FRESH, False)
+
+    def set_compiled_flag(self, state, flag):
+        state.method_data[self._FRESH] = bool(flag)
 
     def step(self, system, state, t, dt):
         a = state.scratch("a")

@@ -1,0 +1,175 @@
+"""Compiled fixed-step loops: a whole chunk of steps of a coupled spring
+scene in one call.
+
+For scenes whose derivative is the one-pass kernel
+(``forces.derivative_springs``: gravity, drag, springs; no force field, no
+pair force, nothing that reads t), with or without pins and point-plane
+collisions, a chunk of fixed steps of a tableau method (``rk4``,
+``midpoint``), of the Euler update (``euler``, ``symplectic_euler``) or of
+velocity Verlet runs here with no Python per step or per stage.  Each loop
+calls the same kernels, with the same arguments, in the same order as the
+Python-driven path (``methods.base.Method.advance``): the bits are the same.
+
+``par`` picks the parallel copy of every kernel called (their particle loops
+are ``prange``; a parallel dispatcher called from this serial driver still
+launches its threads), else the serial copy; bits do not depend on it.
+
+``scene`` is the record ``(mass, inv_mass, grav_drag, springs, pins,
+planes, v_rest)`` the Plan builds (``Plan.compiled_chunk``): the arguments
+of ``derivative_springs`` and ``collisions.planes``, and ``pins`` (P,) int64
+(empty without pins).  Empty planes or pins launch nothing.
+"""
+
+from .._jit import jit
+from . import collisions as _kc
+from . import forces as _kf
+from . import fused as _kfused
+from . import rk as _krk
+
+#: Kind codes of the loops (the method object names its kind).
+TABLEAU = 0
+UPDATE = 1
+VERLET = 2
+
+# Module-level names for the copies, so that the drivers can call them.
+_deriv_s = _kf.derivative_springs.serial
+_deriv_p = _kf.derivative_springs.parallel
+_combine_s = _krk.combine.serial
+_combine_p = _krk.combine.parallel
+_planes_s = _kc.planes.serial
+_planes_p = _kc.planes.parallel
+_update_s = _kfused.explicit_update.serial
+_update_p = _kfused.explicit_update.parallel
+_drift_s = _krk.verlet_drift_to.serial
+_drift_p = _krk.verlet_drift_to.parallel
+_commit_s = _krk.verlet_commit.serial
+_commit_p = _krk.verlet_commit.parallel
+
+
+@jit
+def _derivative(par, xs, vs, scene, f, a):
+    """``plan.derivative``: the one-pass kernel, ``a = f / m``."""
+    mass, inv_mass, grav_drag, springs = scene[0], scene[1], scene[2], scene[3]
+    if par:
+        _deriv_p(xs, vs, mass, inv_mass, grav_drag, springs, f, a)
+    else:
+        _deriv_s(xs, vs, mass, inv_mass, grav_drag, springs, f, a)
+
+
+@jit
+def _pins(vs, scene):
+    """``plan.before_step``: pinned particles' velocities to 0."""
+    pins = scene[4]
+    for p in range(pins.shape[0]):
+        i = pins[p]
+        vs[0, i] = 0
+        vs[1, i] = 0
+        vs[2, i] = 0
+
+
+@jit
+def _after(par, xs, vs, scene, drift):
+    """``plan.after_step`` on the point path: every plane, when any."""
+    planes = scene[5]
+    if planes[0].shape[0] == 0:
+        return
+    if par:
+        _planes_p(xs, vs, scene[1], planes, scene[6], drift)
+    else:
+        _planes_s(xs, vs, scene[1], planes, scene[6], drift)
+
+
+@jit
+def _combine(par, y0f, h, kf, coef, nk, yf):
+    if par:
+        _combine_p(y0f, h, kf, coef, nk, yf)
+    else:
+        _combine_s(y0f, h, kf, coef, nk, yf)
+
+
+@jit
+def _copy_rows(src, dst, lo):
+    """``dst[lo + d] = src[d]`` for d < 3: the exact copies of pack/unpack."""
+    for d in range(3):
+        for i in range(src.shape[1]):
+            dst[lo + d, i] = src[d, i]
+
+
+@jit
+def _stage(par, y, k, i, scene, f):
+    """``system.rhs(t, y, k[i])``: ``k[i][:3] = v``, ``k[i][3:] = a``."""
+    ki = k[i]
+    for d in range(3):
+        for j in range(y.shape[1]):
+            ki[d, j] = y[3 + d, j]
+    _derivative(par, y[:3], y[3:], scene, f, ki[3:])
+
+
+@jit
+def tableau_chunk(par, steps, xs, vs, f, y0, y, k, A, b, used, h, scene, drift):
+    """``steps`` steps of an explicit Runge-Kutta tableau (``ExplicitRK.step``
+    between ``before_step`` and ``after_step``).
+
+    xs, vs (3, N) in/out; f (3, N) the force accumulator; y0, y (6, N) and
+    k (S, 6, N): the method's work arrays (C-contiguous); A (S, S), b (S,)
+    in the dtype; ``used`` the stages evaluated; h the step [s] and
+    ``drift`` the plane contact drift [s], in the dtype.
+    """
+    y0f = y0.reshape(-1)
+    yf = y.reshape(-1)
+    kf = k.reshape(k.shape[0], -1)
+    for _ in range(steps):
+        _pins(vs, scene)
+        _copy_rows(xs, y0, 0)
+        _copy_rows(vs, y0, 3)
+        for i in range(used):
+            if i == 0:
+                _stage(par, y0, k, 0, scene, f)
+            else:
+                _combine(par, y0f, h, kf, A[i], i, yf)
+                _stage(par, y, k, i, scene, f)
+        _combine(par, y0f, h, kf, b, used, yf)
+        _copy_rows(y[:3], xs, 0)
+        _copy_rows(y[3:], vs, 0)
+        _after(par, xs, vs, scene, drift)
+
+
+@jit
+def update_chunk(par, steps, xs, vs, f, a, h, symplectic, scene):
+    """``steps`` steps of forward (``symplectic`` False) or symplectic Euler
+    on coupled particles: the derivative, then ``fused.explicit_update``
+    (the update and the planes in one pass), as ``Method._update_step``."""
+    X, Y, Z = xs[0], xs[1], xs[2]
+    VX, VY, VZ = vs[0], vs[1], vs[2]
+    for _ in range(steps):
+        _pins(vs, scene)
+        _derivative(par, xs, vs, scene, f, a)
+        if par:
+            _update_p(X, Y, Z, VX, VY, VZ, a[0], a[1], a[2], scene[1], scene[5], scene[6], h,
+                      symplectic)
+        else:
+            _update_s(X, Y, Z, VX, VY, VZ, a[0], a[1], a[2], scene[1], scene[5], scene[6], h,
+                      symplectic)
+
+
+@jit
+def verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp, h, scene, drift):
+    """``steps`` steps of velocity Verlet (``Verlet.step``): ``fresh`` says
+    whether ``a`` holds a(x0) of the first step; after each step ``a`` is
+    the next a0 when ``reuse``.  Returns the flag after the last step."""
+    for _ in range(steps):
+        _pins(vs, scene)
+        if not fresh:
+            _derivative(par, xs, vs, scene, f, a)
+        if par:
+            _drift_p(xs, vs, a, h, x1, vh, vp)
+        else:
+            _drift_s(xs, vs, a, h, x1, vh, vp)
+        _derivative(par, x1, vp, scene, f, a)
+        if par:
+            _commit_p(xs, vs, x1, vh, a, h)
+        else:
+            _commit_s(xs, vs, x1, vh, a, h)
+        fresh = reuse
+        _after(par, xs, vs, scene, drift)
+    return fresh
