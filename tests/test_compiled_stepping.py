@@ -37,6 +37,9 @@ def _cloth(dtype=np.float64, planes=False, pins=False, kd=0.04, drag=True, shape
                        friction=0.25))
         s.add(fp.Plane(point=(0.0, 0.25, 0.0), normal=(0.0, -1.0, 0.0), restitution=0.1,
                        friction=0.4))
+    # Moving at the start, pinned particles too (set after the pins): the
+    # first step's zeroing of the pins' velocities matters.
+    s.v = np.random.default_rng(7).normal(0.0, 0.05, x.shape)
     return s
 
 
