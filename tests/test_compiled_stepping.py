@@ -69,6 +69,7 @@ SCENES = {
 }
 
 
+@pytest.mark.filterwarnings("ignore::fastparticles.StabilityWarning")  # euler on undamped
 @pytest.mark.parametrize("scene", sorted(SCENES))
 @pytest.mark.parametrize("method", METHODS)
 def test_same_bits_as_python_steps(method, scene, monkeypatch):
@@ -76,6 +77,8 @@ def test_same_bits_as_python_steps(method, scene, monkeypatch):
     a = _run(build, method, True, monkeypatch=monkeypatch)
     b = _run(build, method, False, monkeypatch=monkeypatch)
     _same_bits(a, b)
+    # Verlet's reuse flag for the next call too.
+    assert a._state.method_data == b._state.method_data
     assert np.isfinite(a.x).all() and not np.array_equal(a.x, build().x)
 
 

@@ -340,9 +340,13 @@ class Plan:
         kind, A, b, used, symplectic, drift = spec
         ty = self.dtype.type
         pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
-        csr = self._csr if self._one_pass is not None else self._one_pass_csr()
+        staged = self._one_pass is None  # the plan's own choice (STAGED_SPRINGS)
+        sp = self.springs
+        csr = self._csr if not staged else (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t,
+                                            sp.kd_t)
+        arrays = self._staged_arrays(staged, csr[1].dtype)
         scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
-                 pins.astype(np.int64), self.planes_record, self.v_rest(dt))
+                 pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
         par = self.n >= COMPILED_PARALLEL_MIN
         if _jit.FORCE is not None:  # the tests' switch of every kernel's copy
             par = _jit.FORCE == "parallel"
@@ -368,11 +372,14 @@ class Plan:
                                           h, scene, d)
         return run
 
-    def _one_pass_csr(self):
-        # The one-pass kernel's CSR where the plan chose the staged
-        # derivative for its per-step launches (same bits: STAGED_SPRINGS).
+    def _staged_arrays(self, staged, idx):
+        # The staged derivative's arrays where it runs; else empty ones of
+        # the same types (fs alone is (3, M): not made where it is not used).
         sp = self.springs
-        return (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t, sp.kd_t)
+        if staged:
+            return (sp.a, sp.b, sp.ks, sp.kd, sp.rest, sp.fs, sp.ptr, sp.spring, sp.sign)
+        i, z = np.zeros(0, idx), np.zeros(0, self.dtype)
+        return (i, i, z, z, z, np.zeros((3, 0), self.dtype), np.zeros(1, np.int64), i, z)
 
     def contacts(self):
         """The planes for contact events (:class:`Contacts`), or None (also

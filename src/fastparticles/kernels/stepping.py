@@ -15,16 +15,20 @@ are ``prange``; a parallel dispatcher called from this serial driver still
 launches its threads), else the serial copy; bits do not depend on it.
 
 ``scene`` is the record ``(mass, inv_mass, grav_drag, springs, pins,
-planes, v_rest)`` the Plan builds (``Plan.compiled_chunk``): the arguments
-of ``derivative_springs`` and ``collisions.planes``, and ``pins`` (P,) int64
-(empty without pins).  Empty planes or pins launch nothing.
+planes, v_rest, staged, spring_arrays)`` the Plan builds
+(``Plan.compiled_chunk``): the arguments of ``derivative_springs`` and
+``collisions.planes``, ``pins`` (P,) int64 (empty without pins), and where
+the plan takes the staged derivative (``plan.STAGED_SPRINGS``: each spring
+once) ``staged`` True and ``spring_arrays = (a, b, ks, kd, rest, fs, ptr,
+spring, sign)`` of the springs' set.  Empty planes or pins launch nothing.
 """
 
-from .._jit import jit
+from .._jit import jit, prange, twin
 from . import collisions as _kc
 from . import forces as _kf
 from . import fused as _kfused
 from . import rk as _krk
+from ._lanes import csr_gather, drag_lane, scale3, weight
 
 #: Kind codes of the loops (the method object names its kind).
 TABLEAU = 0
@@ -46,9 +50,54 @@ _commit_s = _krk.verlet_commit.serial
 _commit_p = _krk.verlet_commit.parallel
 
 
+@twin(parallel_min=2_000)
+def gather_accel(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, a):
+    """The staged derivative after ``forces.spring_forces``, in one pass:
+    ``f = 0 + m g (- k v) + sum_k sign_k fs[:, spring_k]``, ``a = f *
+    inv_mass``: the operations of ``clear``, ``gravity``, ``drag``,
+    ``spring_gather`` and ``accel`` in that order (without gravity the record
+    holds zeros: ``0 + m 0`` is the cleared 0), so the same bits.  Each
+    particle writes only its own column."""
+    gx, gy, gz, k, drag = grav_drag
+    zero = k - k
+    for i in prange(f.shape[1]):
+        wx, wy, wz = weight(mass[i], gx, gy, gz)
+        sx, sy, sz = drag_lane(zero + wx, zero + wy, zero + wz, k, drag,
+                               vs[0, i], vs[1, i], vs[2, i])
+        sx, sy, sz = csr_gather(sx, sy, sz, i, ptr, spring, sign, fs)
+        f[0, i] = sx
+        f[1, i] = sy
+        f[2, i] = sz
+        a[0, i], a[1, i], a[2, i] = scale3(sx, sy, sz, inv_mass[i])
+
+
+_springs_s = _kf.spring_forces.serial
+_springs_p = _kf.spring_forces.parallel
+_gather_s = gather_accel.serial
+_gather_p = gather_accel.parallel
+
+
+@jit
+def _staged(par, xs, vs, scene, f, acc):
+    """``plan.derivative_stages`` of gravity, drag and springs: each spring
+    once (``spring_forces``), then :func:`gather_accel`."""
+    mass, inv_mass, grav_drag = scene[0], scene[1], scene[2]
+    a, b, ks, kd, rest, fs, ptr, spring, sign = scene[8]
+    if par:
+        _springs_p(xs, vs, a, b, ks, kd, rest, fs)
+        _gather_p(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, acc)
+    else:
+        _springs_s(xs, vs, a, b, ks, kd, rest, fs)
+        _gather_s(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, acc)
+
+
 @jit
 def _derivative(par, xs, vs, scene, f, a):
-    """``plan.derivative``: the one-pass kernel, ``a = f / m``."""
+    """``plan.derivative``: the one-pass kernel, or the staged one where the
+    plan takes it; ``a = f / m``."""
+    if scene[7]:
+        _staged(par, xs, vs, scene, f, a)
+        return
     mass, inv_mass, grav_drag, springs = scene[0], scene[1], scene[2], scene[3]
     if par:
         _deriv_p(xs, vs, mass, inv_mass, grav_drag, springs, f, a)
