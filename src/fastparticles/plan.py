@@ -16,7 +16,6 @@ import math
 
 import numpy as np
 
-from . import _jit
 from .forces import bind_stages
 from .kernels import cells as kcells
 from .kernels import collisions as kc
@@ -40,10 +39,6 @@ STAGED_SPRINGS = (1_000, 500_000)
 #: where the scene allows (:meth:`Plan.compiled_chunk`); False: every step
 #: from Python, as before (same bits either way; tests compare the two).
 COMPILED = True
-
-#: Particle count from which the compiled chunks call the parallel copies of
-#: the kernels (docs/performance-springs.md, "Compiled stepping").
-COMPILED_PARALLEL_MIN = 2_000
 
 #: The planes as the adaptive method's contact events take them (``planes``: the
 #: record ``(pp, pn, kr, mu)`` of ``kernels.contacts``, the Plan's stored one).
@@ -347,9 +342,7 @@ class Plan:
         arrays = self._staged_arrays(staged, csr[1].dtype)
         scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
                  pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
-        par = self.n >= COMPILED_PARALLEL_MIN
-        if _jit.FORCE is not None:  # the tests' switch of every kernel's copy
-            par = _jit.FORCE == "parallel"
+        par = kstep.copies(self.n, sp.count if sp is not None else 0)
         h, d = ty(dt), ty(drift * dt)
         if kind == kstep.TABLEAU:
             y0, y, k = work

@@ -10,9 +10,10 @@ velocity Verlet runs here with no Python per step or per stage.  Each loop
 calls the same kernels, with the same arguments, in the same order as the
 Python-driven path (``methods.base.Method.advance``): the bits are the same.
 
-``par`` picks the parallel copy of every kernel called (their particle loops
-are ``prange``; a parallel dispatcher called from this serial driver still
-launches its threads), else the serial copy; bits do not depend on it.
+``par`` (:func:`copies`) says per kernel called whether its parallel copy
+runs (its particle loops are ``prange``; a parallel dispatcher called from
+this serial driver still launches its threads) or its serial one: the copy
+the Python-driven path picks for the same scene.  Bits do not depend on it.
 
 ``scene`` is the record ``(mass, inv_mass, grav_drag, springs, pins,
 planes, v_rest, staged, spring_arrays)`` the Plan builds
@@ -77,17 +78,33 @@ _gather_s = gather_accel.serial
 _gather_p = gather_accel.parallel
 
 
+#: The kernels :func:`copies` decides for, in the order of ``par``.
+_PAR = ("derivative", "spring_forces", "gather", "combine", "planes", "update", "verlet")
+
+
+def copies(n, m):
+    """``par`` for ``n`` particles and ``m`` springs: per kernel (``_PAR``
+    order) whether its ``pick`` (which the Python path calls, and which
+    ``_jit.FORCE`` overrides) takes the parallel copy."""
+    twins = (_kf.derivative_springs, _kf.spring_forces, gather_accel, _krk.combine, _kc.planes,
+             _kfused.explicit_update, _krk.verlet_drift_to)
+    sizes = (n, m, n, n, n, n, n)
+    return tuple(t.pick(k) is t.parallel for t, k in zip(twins, sizes))
+
+
 @jit
 def _staged(par, xs, vs, scene, f, acc):
     """``plan.derivative_stages`` of gravity, drag and springs: each spring
     once (``spring_forces``), then :func:`gather_accel`."""
     mass, inv_mass, grav_drag = scene[0], scene[1], scene[2]
     a, b, ks, kd, rest, fs, ptr, spring, sign = scene[8]
-    if par:
+    if par[1]:
         _springs_p(xs, vs, a, b, ks, kd, rest, fs)
-        _gather_p(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, acc)
     else:
         _springs_s(xs, vs, a, b, ks, kd, rest, fs)
+    if par[2]:
+        _gather_p(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, acc)
+    else:
         _gather_s(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, acc)
 
 
@@ -99,7 +116,7 @@ def _derivative(par, xs, vs, scene, f, a):
         _staged(par, xs, vs, scene, f, a)
         return
     mass, inv_mass, grav_drag, springs = scene[0], scene[1], scene[2], scene[3]
-    if par:
+    if par[0]:
         _deriv_p(xs, vs, mass, inv_mass, grav_drag, springs, f, a)
     else:
         _deriv_s(xs, vs, mass, inv_mass, grav_drag, springs, f, a)
@@ -122,7 +139,7 @@ def _after(par, xs, vs, scene, drift):
     planes = scene[5]
     if planes[0].shape[0] == 0:
         return
-    if par:
+    if par[4]:
         _planes_p(xs, vs, scene[1], planes, scene[6], drift)
     else:
         _planes_s(xs, vs, scene[1], planes, scene[6], drift)
@@ -130,7 +147,7 @@ def _after(par, xs, vs, scene, drift):
 
 @jit
 def _combine(par, y0f, h, kf, coef, nk, yf):
-    if par:
+    if par[3]:
         _combine_p(y0f, h, kf, coef, nk, yf)
     else:
         _combine_s(y0f, h, kf, coef, nk, yf)
@@ -193,7 +210,7 @@ def update_chunk(par, steps, xs, vs, f, a, h, symplectic, scene):
     for _ in range(steps):
         _pins(vs, scene)
         _derivative(par, xs, vs, scene, f, a)
-        if par:
+        if par[5]:
             _update_p(X, Y, Z, VX, VY, VZ, a[0], a[1], a[2], scene[1], scene[5], scene[6], h,
                       symplectic)
         else:
@@ -210,12 +227,12 @@ def verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp, h, scene, d
         _pins(vs, scene)
         if not fresh:
             _derivative(par, xs, vs, scene, f, a)
-        if par:
+        if par[6]:
             _drift_p(xs, vs, a, h, x1, vh, vp)
         else:
             _drift_s(xs, vs, a, h, x1, vh, vp)
         _derivative(par, x1, vp, scene, f, a)
-        if par:
+        if par[6]:
             _commit_p(xs, vs, x1, vh, a, h)
         else:
             _commit_s(xs, vs, x1, vh, a, h)
