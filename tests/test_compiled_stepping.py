@@ -135,3 +135,19 @@ def test_blow_up_restores_the_same_check(monkeypatch):
     _same_bits(*out)
     assert np.isfinite(out[0].x).all()
     assert round(out[0].t / (out[0].stable_dt("rk4") * 7.0)) % 29 == 0
+
+
+@pytest.mark.parametrize("method", ["rk4", "verlet"])
+def test_run_records_the_same_frames(method, monkeypatch):
+    """``Scene.run``: one guard over the run, a compiled call per recorded
+    frame's chunk of steps; the same frames and times."""
+    out = []
+    for compiled in (True, False):
+        monkeypatch.setattr(fplan, "COMPILED", compiled)
+        s = _cloth(planes=True, pins=True)
+        out.append(s.run(0.05, dt=2.5e-4, method=method, record_every=23, record_v=True,
+                         check_every=31))
+    a, b = out
+    assert np.array_equal(a.t, b.t) and a.steps == b.steps == 200
+    assert np.array_equal(a.x.view(np.uint8), b.x.view(np.uint8))
+    assert np.array_equal(a.v.view(np.uint8), b.v.view(np.uint8))
