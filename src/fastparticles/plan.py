@@ -332,7 +332,7 @@ class Plan:
         """
         if not (COMPILED and self.one_pass) or self.radius is not None or self.wrap is not None:
             return None
-        kind, A, b, used, symplectic, drift = spec
+        drift = spec[5]
         ty = self.dtype.type
         pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
         staged = self._one_pass is None  # the plan's own choice (STAGED_SPRINGS)
@@ -343,27 +343,8 @@ class Plan:
         scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
                  pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
         par = kstep.copies(self.n, sp.count if sp is not None else 0)
-        h, d = ty(dt), ty(drift * dt)
-        if kind == kstep.TABLEAU:
-            y0, y, k = work
-
-            def run(steps, fresh):
-                kstep.tableau_chunk(par, steps, xs, vs, f, y0, y, k, A, b, used, h, scene, d)
-                return fresh
-        elif kind == kstep.UPDATE:
-            (a,) = work
-
-            def run(steps, fresh):
-                kstep.update_chunk(par, steps, xs, vs, f, a, h, symplectic, scene)
-                return fresh
-        else:
-            a, x1, vh, vp = work
-            reuse = not (self.velocity_dependent or self.planes is not None)
-
-            def run(steps, fresh):
-                return kstep.verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp,
-                                          h, scene, d)
-        return run
+        reuse = not (self.velocity_dependent or self.planes is not None)
+        return kstep.runner(spec, work, par, scene, xs, vs, f, ty(dt), ty(drift * dt), reuse)
 
     def _staged_arrays(self, staged, idx):
         # The staged derivative's arrays where it runs; else empty ones of

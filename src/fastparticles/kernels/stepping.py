@@ -239,3 +239,30 @@ def verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp, h, scene, d
         fresh = reuse
         _after(par, xs, vs, scene, drift)
     return fresh
+
+
+def runner(spec, work, par, scene, xs, vs, f, h, drift, reuse):
+    """``run(steps, fresh) -> fresh``: the loop of ``spec``'s kind on these
+    arrays (``Plan.compiled_chunk`` builds the arguments once per call of
+    the method's driver).  ``reuse``: Verlet's a(x1) is the next step's a0
+    (no force reads v, no plane moves x)."""
+    kind, A, b, used, symplectic, _ = spec
+    if kind == TABLEAU:
+        y0, y, k = work
+
+        def run(steps, fresh):
+            tableau_chunk(par, steps, xs, vs, f, y0, y, k, A, b, used, h, scene, drift)
+            return fresh
+    elif kind == UPDATE:
+        (a,) = work
+
+        def run(steps, fresh):
+            update_chunk(par, steps, xs, vs, f, a, h, symplectic, scene)
+            return fresh
+    else:
+        a, x1, vh, vp = work
+
+        def run(steps, fresh):
+            return verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp, h, scene,
+                                drift)
+    return run
