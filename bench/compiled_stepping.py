@@ -52,13 +52,14 @@ def main(argv=None):
     ap.add_argument("--methods", nargs="+", default=["rk4", "verlet", "midpoint",
                                                       "symplectic_euler"])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     args = ap.parse_args(argv)
     print(f"load {os.getloadavg()[0]:.1f}, {os.cpu_count()} cpus")
     print("N method " + " ".join(f"{p:>18}" for p in PATHS) + "  (M particle-steps/s)")
     for n in (int(s) for s in args.sizes):
         steps = max(4, min(100, 2 * 10**6 // n))
         for m in args.methods:
-            r = measure(n, m, steps, args.repeats)
+            r = measure(n, m, steps, args.repeats, np.dtype(args.dtype))
             print(f"{n} {m} " + " ".join(f"{r[p] / 1e6:18.2f}" for p in PATHS)
                   + f"  x{r['compiled'] / r['python']:.2f}", flush=True)
     print(f"load {os.getloadavg()[0]:.1f}")

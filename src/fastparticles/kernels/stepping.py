@@ -51,7 +51,8 @@ _commit_s = _krk.verlet_commit.serial
 _commit_p = _krk.verlet_commit.parallel
 
 
-@twin(parallel_min=2_000)
+# The crossover of spring_gather, the kernel it stands for (default).
+@twin
 def gather_accel(vs, mass, inv_mass, grav_drag, fs, ptr, spring, sign, f, a):
     """The staged derivative after ``forces.spring_forces``, in one pass:
     ``f = 0 + m g (- k v) + sum_k sign_k fs[:, spring_k]``, ``a = f *
