@@ -25,7 +25,7 @@ import numpy as np
 import numba
 import fastparticles as fp
 from fastparticles import cli
-from fastparticles.kernels import collisions, energy, forces, fused, guard, linalg
+from fastparticles.kernels import collisions, energy, forces, fused, guard, linalg, stepping
 from fastparticles._jit import Twin
 
 with contextlib.redirect_stdout(io.StringIO()):
@@ -45,7 +45,7 @@ for dtype in (np.float64, np.float32):                      # the time-fused pat
         u.step(1.0, 1, method="euler")
 
 hits, misses, used = 0, {}, []
-for mod in (collisions, energy, forces, fused, guard, linalg):
+for mod in (collisions, energy, forces, fused, guard, linalg, stepping):
     for name, obj in vars(mod).items():
         ds = obj.dispatchers if isinstance(obj, Twin) else (
             (obj,) if isinstance(obj, numba.core.registry.CPUDispatcher) else ())
@@ -76,10 +76,11 @@ def test_second_process_compiles_nothing(tmp_path):
     second = run(tmp_path)
     assert second["misses"] == {}, f"compiled again: {second['misses']}"
     assert second["hits"] > 0
-    # the kernels of the demo (springs, one-pass update), of the fused path
-    # (a read-only scan, then explicit_free) and of the guarded fused path
-    # (explicit_free inside guard.fused_guarded)
-    for name in ("derivative_springs_parallel", "explicit_update_serial", "explicit_free_serial",
+    # the kernels of the demo (springs and the update: one compiled chunk,
+    # kernels.stepping), of the fused path (a read-only scan, then
+    # explicit_free) and of the guarded fused path (explicit_free inside
+    # guard.fused_guarded)
+    for name in ("update_chunk", "explicit_free_serial",
                  "scan_serial", "fused_guarded_serial", "scan_copy_serial", "kinetic"):
         assert name in second["used"], name
 

@@ -61,7 +61,22 @@ def _same_bits(a, b):
     assert a.t == b.t
 
 
+def _rain(dtype=np.float64):
+    """No springs: rk4, midpoint and verlet take the compiled loop with an
+    empty incidence (the fused methods take their time-fused pass)."""
+    rng = np.random.default_rng(3)
+    s = fp.Scene(dtype=dtype)
+    s.add_particles(rng.random((150, 3)) * 0.3 + 0.02, v=rng.normal(0.0, 0.4, (150, 3)),
+                    mass=0.3)
+    s.add(fp.Gravity((0.2, 0.1, -9.3)))
+    s.add(fp.Drag(k=0.04))
+    s.add(fp.Plane(point=(0.0, 0.0, 0.05), normal=(0.0, 0.0, 1.0), restitution=0.45,
+                   friction=0.2))
+    return s
+
+
 SCENES = {
+    "rain": _rain,
     "cloth": lambda: _cloth(),
     "cloth_planes_pins": lambda: _cloth(planes=True, pins=True),
     "float32_planes_pins": lambda: _cloth(np.float32, planes=True, pins=True),
@@ -80,6 +95,9 @@ def test_same_bits_as_python_steps(method, scene, monkeypatch):
     # Verlet's reuse flag for the next call too.
     assert a._state.method_data == b._state.method_data
     assert np.isfinite(a.x).all() and not np.array_equal(a.x, build().x)
+    if scene == "rain" and method in ("rk4", "verlet"):
+        monkeypatch.setattr(fplan, "COMPILED", True)
+        assert _runner(build(), method) is not None
 
 
 @pytest.mark.parametrize("method", ["rk4", "verlet", "symplectic_euler"])
