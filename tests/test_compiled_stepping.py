@@ -138,6 +138,26 @@ def test_only_qualifying_scenes_compile(monkeypatch):
     assert _runner(_cloth(), "rk4") is None
 
 
+class _Counting(fp.methods.ParticleSystem):
+    """A system whose force evaluations are seen from Python."""
+
+    calls = 0
+
+    def accel(self, xs, vs, t, a):
+        type(self).calls += 1
+        super().accel(xs, vs, t, a)
+
+
+def test_overridden_hooks_step_from_python():
+    """A system that overrides a step hook steps from Python, so the
+    override is called (the compiled loop would skip it)."""
+    s = _cloth()
+    system = _Counting(s.plan(), s._state.f)
+    assert system.compiled_chunk(fp.methods.get("verlet"), s._state, 1e-4) is None
+    fp.methods.get("verlet").advance(system, s._state, 2e-4, 9, check_every=4)
+    assert _Counting.calls == 18  # damped springs and drag: two per step
+
+
 def test_blow_up_restores_the_same_check(monkeypatch):
     """A step far above the stable limit: the compiled chunks blow up, the
     guard raises at the same check and restores the same state as the

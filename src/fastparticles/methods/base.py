@@ -96,7 +96,10 @@ class ParticleSystem:
 
     def compiled_chunk(self, method, state, dt):
         """A runner of whole chunks of ``method``'s fixed steps in one
-        compiled call (``Plan.compiled_chunk``), or None (steps from Python)."""
+        compiled call (``Plan.compiled_chunk``), or None (steps from Python,
+        also for a subclass that overrides a step hook: the loop would skip it)."""
+        if any(getattr(type(self), k) is not getattr(ParticleSystem, k) for k in _HOOKS):
+            return None
         got = method.compiled_spec(self, state)
         if got is None:
             return None
@@ -119,6 +122,10 @@ class ParticleSystem:
 
     def explain(self, method, dt):
         return stability.explain(self.plan, method, dt, others(self, method))
+
+
+#: What a compiled chunk does in place of calling these methods.
+_HOOKS = ("rhs", "accel", "before_step", "after_step", "fused_update")
 
 
 def others(system, method):
