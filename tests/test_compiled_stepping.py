@@ -12,6 +12,7 @@ import fastparticles as fp
 from fastparticles import _jit, builders
 from fastparticles import plan as fplan
 from fastparticles.errors import InstabilityError
+from fastparticles.kernels import stepping as kstep
 
 METHODS = ["rk4", "midpoint", "euler", "symplectic_euler", "verlet"]
 
@@ -115,9 +116,19 @@ def test_staged_size_and_thread_copies(method, monkeypatch):
         _same_bits(got, plain)
 
 
-def test_no_checks_one_call(monkeypatch):
-    """``check_every=0``: the whole call is one chunk, still the same bits."""
+def test_no_checks(monkeypatch):
+    """``check_every=0``: no guard chunks; calls of ``COMPILED_WORK``
+    particle-steps (here 3 steps of the 72 particles), still the same bits."""
+    monkeypatch.setattr(fp.methods.base, "COMPILED_WORK", 250)
+    calls = []
+    kernel = kstep.tableau_chunk
+
+    def counted(*args):
+        calls.append(args[1])
+        kernel(*args)
+    monkeypatch.setattr(kstep, "tableau_chunk", counted)
     a = _run(lambda: _cloth(planes=True), "rk4", True, check_every=0, monkeypatch=monkeypatch)
+    assert calls == [3] * 83 + [1] + [3] * 4 + [1]  # 250 steps, then 13
     b = _run(lambda: _cloth(planes=True), "rk4", False, check_every=0, monkeypatch=monkeypatch)
     _same_bits(a, b)
 

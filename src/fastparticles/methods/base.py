@@ -124,6 +124,11 @@ class ParticleSystem:
         return stability.explain(self.plan, method, dt, others(self, method))
 
 
+#: Particle-steps of one compiled call when no guard splits the run into
+#: chunks (``check_every=0``): about a second at most, so that an interrupt
+#: is seen; the bits do not depend on it.
+COMPILED_WORK = 10 ** 7
+
 #: What a compiled chunk does in place of calling these methods.
 _HOOKS = ("rhs", "accel", "before_step", "after_step", "fused_update")
 
@@ -258,6 +263,10 @@ class Method:
         done = 0
         while done < n:
             c = n - done if guard is None else guard.chunk(n - done)
+            if run is not None and guard is None:
+                # Without checks, calls of about COMPILED_WORK particle-steps:
+                # Ctrl-C is seen between them (no Python runs inside one).
+                c = min(c, max(1, COMPILED_WORK // max(system.n, 1)))
             if fused:
                 system.before_step(state)
                 self._free_chunk(system, state, dt, c, t0, done, guard)
