@@ -101,13 +101,14 @@ def test_same_bits_as_python_steps(method, scene, monkeypatch):
         assert _runner(build(), method) is not None
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("method", ["rk4", "verlet", "symplectic_euler"])
-def test_staged_size_and_thread_copies(method, monkeypatch):
+def test_staged_size_and_thread_copies(method, dtype, monkeypatch):
     """A cloth of ``STAGED_SPRINGS`` size (the Python path runs the staged
     derivative there, the compiled one the one-pass kernel: same bits), with
     the serial and the parallel copies forced in turn."""
     def build():
-        return _cloth(planes=True, pins=True, shape=(40, 26))
+        return _cloth(dtype, planes=True, pins=True, shape=(40, 26))
     assert fplan.STAGED_SPRINGS[0] <= 40 * 26 < fplan.STAGED_SPRINGS[1]
     plain = _run(build, method, False, steps=60, check_every=11, monkeypatch=monkeypatch)
     for copy in ("serial", "parallel"):
