@@ -22,6 +22,8 @@ from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused
 from .kernels import guard as kguard
+from .kernels import stepping as kstep
+from .plan_view import PlanView
 from .planes import PlaneSet as _Planes
 
 __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
@@ -33,6 +35,11 @@ __all__ = ["Plan", "PlanView", "Contacts", "ImplicitOperator"]
 #: costs more than the second square root and division saves
 #: (``bench/spring_layouts.py``, docs/performance-springs.md).  Same bits.
 STAGED_SPRINGS = (1_000, 500_000)
+
+#: Whether fixed-step methods run their chunks of steps as one compiled call
+#: where the scene allows (:meth:`Plan.compiled_chunk`); False: every step
+#: from Python, as before (same bits either way; tests compare the two).
+COMPILED = True
 
 #: The planes as the adaptive method's contact events take them (``planes``: the
 #: record ``(pp, pn, kr, mu)`` of ``kernels.contacts``, the Plan's stored one).
@@ -321,6 +328,44 @@ class Plan:
         elif self.wrap is not None:
             self._wrap(xs, *self.wrap)
 
+    def compiled_chunk(self, spec, work, xs, vs, f, dt):
+        """A runner of whole chunks of fixed steps in one compiled call
+        (``kernels.stepping``), or None where this scene does not qualify
+        (then the method steps from Python).
+
+        Qualifies: :data:`COMPILED`, every force in the one-pass kernel
+        (gravity, drag, springs), no sphere radii and no periodic wrap; pins
+        and planes are taken inside.  ``spec`` is the method's
+        ``(kind, A, b, used, symplectic, drift)`` (``stepping.TABLEAU``,
+        ``UPDATE`` or ``VERLET``; ``drift`` [s] the contact drift);
+        ``work`` its work arrays.  The runner ``run(steps, fresh)`` takes
+        ``steps`` steps and returns Verlet's reuse flag (``fresh`` in).
+        """
+        if not (COMPILED and self.one_pass) or self.radius is not None or self.wrap is not None:
+            return None
+        drift = spec[5]
+        ty = self.dtype.type
+        pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
+        staged = self._one_pass is None  # the plan's own choice (STAGED_SPRINGS)
+        sp = self.springs
+        csr = self._csr if not staged else (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t,
+                                            sp.kd_t)
+        arrays = self._staged_arrays(staged, csr[1].dtype)
+        scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
+                 pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
+        par = kstep.copies(self.n, sp.count if sp is not None else 0)
+        reuse = not (self.velocity_dependent or self.planes is not None)
+        return kstep.runner(spec, work, par, scene, xs, vs, f, ty(dt), ty(drift * dt), reuse)
+
+    def _staged_arrays(self, staged, idx):
+        # The staged derivative's arrays where it runs; else empty ones of
+        # the same types (fs alone is (3, M): not made where it is not used).
+        sp = self.springs
+        if staged:
+            return (sp.a, sp.b, sp.ks, sp.kd, sp.rest, sp.fs, sp.ptr, sp.spring, sp.sign)
+        i, z = np.zeros(0, idx), np.zeros(0, self.dtype)
+        return (i, i, z, z, z, np.zeros((3, 0), self.dtype), np.zeros(1, np.int64), i, z)
+
     def contacts(self):
         """The planes for contact events (:class:`Contacts`), or None (also
         for spheres: their planes are applied after each accepted step)."""
@@ -347,25 +392,3 @@ class Plan:
                                       zero, zero, np.zeros(self.n + 1, np.int64), none, zero)
             self.cache["implicit_operator"] = op
         return op
-
-
-class PlanView:
-    """A :class:`Plan` as seen by one method (``scene.plan(method)``): its
-    ``str`` and ``stages`` are that method's; everything else is the plan's
-    (one Plan, and one set of CSR structures, per scene contents)."""
-
-    def __init__(self, plan, method):
-        self.plan = plan
-        self.method = method
-
-    @property
-    def stages(self):
-        return self.plan.stages_for(self.method)
-
-    def __getattr__(self, name):
-        return getattr(self.plan, name)
-
-    def __str__(self):
-        return self.plan.describe(self.method)
-
-    __repr__ = __str__

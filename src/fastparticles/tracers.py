@@ -37,6 +37,10 @@ class FieldSystem:
     independent = False
     velocity_dependent = False
 
+    def compiled_chunk(self, method, state, dt):
+        """No compiled stepping for a flow field (the protocol's hook)."""
+        return None
+
     def __init__(self, fn, n, dtype):
         self.fn = fn
         self.n = n

@@ -14,6 +14,8 @@ A method never computes a force.  It steps a *system*, an object with
   (rows, n); ``rhs(t, y, dy)``: ``dy = F(y, t)``, the notes' derivative;
 - ``before_step(state)`` (pins), ``after_step(state, dt, drift)`` (planes);
 - for second-order systems: ``accel(xs, vs, t, a)``, the acceleration;
+- ``compiled_chunk(method, state, dt)``: a runner that takes a chunk of steps in
+  one compiled call, or None (the steps are taken from Python);
 - for the guard: ``reference_rates()``, ``stable_dt(method)``,
   ``explain(method, dt)``;
 - where ``fusable``: ``free_run``, ``free_run_guarded``, ``free_bounds``,
@@ -28,6 +30,7 @@ import numpy as np
 
 from .. import stability
 from ..guard import CHECK_EVERY, Guard
+from ..kernels import stepping as kstep
 from .registry import first_order_names, get, names
 
 __all__ = ["Method", "ParticleSystem", "Stages", "flat", "record_times", "step_count",
@@ -95,6 +98,18 @@ class ParticleSystem:
     def fused_update(self, state, a, dt, symplectic):
         self.plan.fused_update(state.xs, state.vs, a, dt, symplectic)
 
+    def compiled_chunk(self, method, state, dt):
+        """A runner of whole chunks of ``method``'s fixed steps in one
+        compiled call (``Plan.compiled_chunk``), or None (steps from Python,
+        also for a subclass that overrides a step hook: the loop would skip it)."""
+        if any(getattr(type(self), k) is not getattr(ParticleSystem, k) for k in _HOOKS):
+            return None
+        got = method.compiled_spec(self, state)
+        if got is None:
+            return None
+        spec, work = got
+        return self.plan.compiled_chunk(spec, work, state.xs, state.vs, self.f, dt)
+
     def contacts(self):
         return self.plan.contacts()
 
@@ -111,6 +126,15 @@ class ParticleSystem:
 
     def explain(self, method, dt):
         return stability.explain(self.plan, method, dt, others(self, method))
+
+
+#: Particle-steps of one compiled call when no guard splits the run into
+#: chunks (``check_every=0``): about a second at most, so that an interrupt
+#: is seen; the bits do not depend on it.
+COMPILED_WORK = 10 ** 7
+
+#: What a compiled chunk does in place of calling these methods.
+_HOOKS = ("rhs", "accel", "before_step", "after_step", "fused_update")
 
 
 def others(system, method):
@@ -195,6 +219,24 @@ class Method:
         """Called once before a run of generic steps (methods with caches
         reset them)."""
 
+    def compiled_spec(self, system, state):
+        """``(spec, work)`` for a compiled chunk of steps
+        (``system.compiled_chunk``), or None where the method has no compiled
+        loop: ``spec = (kind, A, b, used, symplectic, drift)`` with ``kind``
+        a code of ``kernels.stepping``, ``work`` the loop's work arrays.
+        Here: the Euler update of a fused method on coupled particles."""
+        if self.fused_flag is None:
+            return None
+        return ((kstep.UPDATE, None, None, 0, self.fused_flag, self.contact_drift),
+                (state.scratch("a"),))
+
+    def compiled_flag(self, state):
+        """The per-run flag a compiled chunk carries in (Verlet's reuse)."""
+        return False
+
+    def set_compiled_flag(self, state, flag):
+        """Store the flag a compiled chunk returned."""
+
     def advance(self, system, state, dt, n, check_every=CHECK_EVERY, guard=None):
         """Take ``n`` steps of ``dt``; ``state.t`` ends at ``t0 + n dt``.
 
@@ -218,12 +260,22 @@ class Method:
         if not (fused or update):
             self.begin(system, state)
         step = self._update_step if update else self._generic_step
+        # One compiled call per chunk where the system offers one (None: e.g.
+        # tracers' flow field, or a scene the compiled loop does not cover).
+        run = None if fused else system.compiled_chunk(self, state, dt)
         done = 0
         while done < n:
             c = n - done if guard is None else guard.chunk(n - done)
+            if run is not None and guard is None:
+                # Without checks, calls of about COMPILED_WORK particle-steps:
+                # Ctrl-C is seen between them (no Python runs inside one).
+                c = min(c, max(1, COMPILED_WORK // max(system.n, 1)))
             if fused:
                 system.before_step(state)
                 self._free_chunk(system, state, dt, c, t0, done, guard)
+            elif run is not None:
+                # No user code runs inside, so nothing can raise mid-chunk.
+                self.set_compiled_flag(state, run(c, self.compiled_flag(state)))
             else:
                 for i in range(done, done + c):
                     step(system, state, t0 + i * dt, dt)
