@@ -40,6 +40,7 @@ import numpy as np
 from ..kernels import cells as kc
 from ..kernels import neighbors as kn
 from ..kernels import pairs as kp
+from ..threads import get_threads
 from .base import Stage, Stiffness
 from .pair_records import Contact, LennardJones, PairForce
 
@@ -126,7 +127,10 @@ class PairStage(Stage):
         self.contacts = [(T(r.stiffness), T(r.damping), T(r.friction), r) for r in contacts]
         self.users = [(T(r.cutoff * r.cutoff), r.fn, r) for r in users]
         self.velocity_dependent = bool(users) or any(r.damping > 0 for r in contacts)
-        self._lj = kp.lj_forces.pick(n)
+        # each pair computed once per block of slots (one block per thread):
+        # the same bits as the full-list kernel, about half its work
+        self._lj = kp.lj_forces_half.pick(n)
+        self._lj_parallel = self._lj is kp.lj_forces_half.parallel
         self._contact = kp.contact_forces.pick(n)
         self._user = kp.pair_forces.pick(n)
         self._gather = kc.gather.pick(n)
@@ -208,8 +212,9 @@ class PairStage(Stage):
         self._gather(f, order, fc)
         if self.needs_v:
             self._gather(vs, order, self.vc)
+        nb = get_threads() if self._lj_parallel else 1
         for rc2, eps, sig, _, _ in self.lj:
-            self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, fc)
+            self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, nb, fc)
         for k, g, mu, _ in self.contacts:
             self._contact(xc, self.vc, self.radius_c, ptr, nbr, L, iL, k, g, g, mu, fc)
         for rc2, fn, _ in self.users:

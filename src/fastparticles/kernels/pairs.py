@@ -24,7 +24,7 @@ inverses [1/m], 0 on free axes, in the positions' dtype
 
 import math
 
-from .._jit import prange, twin
+from .._jit import jit, prange, twin
 from ._lanes import box_scalars, separation, serial_sum
 
 
@@ -85,6 +85,109 @@ def lj_forces(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, f):
         f[0, i] = fx
         f[1, i] = fy
         f[2, i] = fz
+
+
+@jit
+def _first_above(nbr, lo, hi, v):
+    """First ``k`` in ``[lo, hi)`` with ``nbr[k] > v`` (``hi`` if none); the
+    row ``nbr[lo:hi]`` is ascending."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if nbr[mid] > v:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@twin
+def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
+    """:func:`lj_forces` with each pair inside a block of slots computed once.
+
+    The slots are cut into ``nblocks`` runs (one per thread).  A block
+    first adds, to each of its particles, the pairs with a partner before
+    the block (the start of the ascending row), computed from its own side;
+    then it sweeps its rows in ascending order, computing each pair
+    ``(i, j > i)`` once and adding ``F`` to ``i`` and ``-F`` to ``j`` when
+    ``j`` is in the block (a partner after the block adds to ``i`` only: its
+    block computes the pair from its side).  ``-F`` is the exact negation of
+    the term ``j`` computes for ``i`` (the minimum image of ``-l`` is
+    ``-l``), so every particle still adds ``f[:, i]``, then its pairs in
+    ascending partner order: the bits equal :func:`lj_forces`' for any
+    ``nblocks`` and any thread count.  Needs a symmetric list with
+    ascending rows (:func:`.neighbors.build`).
+
+    Parameters
+    ----------
+    nblocks : int
+        Number of slot blocks, >= 1 (the thread count; 1 when serial).
+    (others as :func:`lj_forces`)
+    """
+    s2 = sigma * sigma
+    c24 = 24.0 * eps
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
+    x_ = xs[0]
+    y_ = xs[1]
+    z_ = xs[2]
+    f0 = f[0]
+    f1 = f[1]
+    f2 = f[2]
+    n = xs.shape[1]
+    for b in prange(nblocks):
+        lo = b * n // nblocks
+        hi = (b + 1) * n // nblocks
+        for i in range(lo, hi):  # partners before the block, from i's side
+            fx = f0[i]
+            fy = f1[i]
+            fz = f2[i]
+            for k in range(ptr[i], _first_above(nbr, ptr[i], ptr[i + 1], lo - 1)):
+                j = nbr[k]
+                lx, ly, lz = separation(x_[i], y_[i], z_[i], x_[j], y_[j], z_[j],
+                                        Lx, Ly, Lz, ix, iy, iz)
+                r2 = lx * lx + ly * ly + lz * lz
+                ir2 = 1.0 / r2
+                s6 = s2 * ir2
+                s6 = s6 * s6 * s6
+                ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
+                ff = ff if r2 < rc2 else 0.0 * ff
+                fx += ff * lx
+                fy += ff * ly
+                fz += ff * lz
+            f0[i] = fx
+            f1[i] = fy
+            f2[i] = fz
+        for i in range(lo, hi):
+            xi = x_[i]
+            yi = y_[i]
+            zi = z_[i]
+            fx = f0[i]
+            fy = f1[i]
+            fz = f2[i]
+            end = ptr[i + 1]
+            mid = _first_above(nbr, ptr[i], end, i)
+            cut = _first_above(nbr, mid, end, hi - 1)
+            for k in range(mid, end):
+                j = nbr[k]
+                lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
+                r2 = lx * lx + ly * ly + lz * lz
+                ir2 = 1.0 / r2
+                s6 = s2 * ir2
+                s6 = s6 * s6 * s6
+                ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
+                ff = ff if r2 < rc2 else 0.0 * ff
+                gx = ff * lx
+                gy = ff * ly
+                gz = ff * lz
+                fx += gx
+                fy += gy
+                fz += gz
+                if k < cut:  # j in this block: its term for i is -g, exactly
+                    f0[j] -= gx
+                    f1[j] -= gy
+                    f2[j] -= gz
+            f0[i] = fx
+            f1[i] = fy
+            f2[i] = fz
 
 
 @twin

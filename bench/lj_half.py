@@ -1,0 +1,61 @@
+"""The half-list LJ kernel against the full-list one, interleaved in one process.
+
+``python -m bench.lj_half [cells] [repeats] [threads]``: a melted fcc LJ
+liquid (the melt's density, positions jittered by 0.1 sigma) in its cell
+order, its list built once (cutoff 2.5, skin 0.3); the two kernels run
+alternately ``repeats`` times each, and the best time of each is printed with
+the load average.  It also checks that the two give the same bits.
+"""
+
+import os
+import sys
+import time
+
+import numpy as np
+
+import fastparticles as fp
+from fastparticles.kernels import neighbors as kn
+from fastparticles.kernels import pairs as kp
+
+from .lj_melt import RC, SKIN, fcc
+
+
+def setup(cells):
+    x, side = fcc(cells)
+    x = x + np.random.default_rng(3).normal(0.0, 0.1, x.shape)
+    xs = np.ascontiguousarray(x.T)
+    lo, hi, per = np.zeros(3), np.full(3, side), np.ones(3, bool)
+    order = kn.cell_order(xs, 0.5 * RC * 1.12, lo, hi, per)
+    xs = np.ascontiguousarray(xs[:, order])
+    return xs, kn.build(xs, RC, SKIN, lo, hi, per)
+
+
+def main(cells=20, repeats=10, threads=1):
+    fp.set_threads(threads)
+    xs, nl = setup(cells)
+    n = xs.shape[1]
+    full, half = kp.lj_forces.pick(n), kp.lj_forces_half.pick(n)
+    nb = threads if half is kp.lj_forces_half.parallel else 1
+    args = (xs, nl.ptr, nl.nbr, nl.L, nl.inv_L, RC * RC, 1.0, 1.0)
+    best = {"full": np.inf, "half": np.inf}
+    out = {}
+    for _ in range(repeats + 1):  # the first round compiles or loads
+        for name in ("full", "half"):
+            f = np.zeros_like(xs)
+            t0 = time.perf_counter()
+            if name == "full":
+                full(*args, f)
+            else:
+                half(*args, nb, f)
+            dt = time.perf_counter() - t0
+            best[name] = min(best[name], dt)
+            out[name] = f
+    same = bool(np.array_equal(out["full"].view(np.int64), out["half"].view(np.int64)))
+    print(f"N={n} threads={threads} full {best['full'] * 1e3:.2f} ms  half "
+          f"{best['half'] * 1e3:.2f} ms  same bits: {same}  load "
+          f"{os.getloadavg()[0]:.2f}", flush=True)
+    return best, same
+
+
+if __name__ == "__main__":
+    main(*[int(v) for v in sys.argv[1:]])
