@@ -24,7 +24,9 @@ inverses [1/m], 0 on free axes, in the positions' dtype
 
 import math
 
-from .._jit import jit, prange, twin
+import numpy as np
+
+from .._jit import inline, jit, prange, twin
 from ._lanes import box_scalars, separation, serial_sum
 
 
@@ -100,6 +102,33 @@ def _first_above(nbr, lo, hi, v):
     return lo
 
 
+@inline
+def _lj_terms(nbr, a, b, xi, yi, zi, x_, y_, z_, box, rc2, s2, c24, gx, gy, gz):
+    """``g[:, q]``, the LJ force on i from ``j = nbr[a + q]`` [N], for
+    ``q < b - a`` (``box``: :func:`._lanes.box_scalars`).  The partners'
+    positions are copied out first: LLVM vectorises the arithmetic over
+    contiguous arrays but not over indexed loads, and lane-wise IEEE
+    operations give the scalar loop's bits."""
+    Lx, Ly, Lz, ix, iy, iz = box
+    for q in range(b - a):
+        j = nbr[a + q]
+        gx[q] = x_[j]
+        gy[q] = y_[j]
+        gz[q] = z_[j]
+    for q in range(b - a):
+        lx, ly, lz = separation(xi, yi, zi, gx[q], gy[q], gz[q], Lx, Ly, Lz, ix, iy, iz)
+        r2 = lx * lx + ly * ly + lz * lz
+        # branch-free, as in lj_forces
+        ir2 = 1.0 / r2
+        s6 = s2 * ir2
+        s6 = s6 * s6 * s6
+        ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
+        ff = ff if r2 < rc2 else 0.0 * ff
+        gx[q] = ff * lx
+        gy[q] = ff * ly
+        gz[q] = ff * lz
+
+
 @twin
 def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
     """:func:`lj_forces` with each pair inside a block of slots computed once.
@@ -114,8 +143,9 @@ def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
     the term ``j`` computes for ``i`` (the minimum image of ``-l`` is
     ``-l``), so every particle still adds ``f[:, i]``, then its pairs in
     ascending partner order: the bits equal :func:`lj_forces`' for any
-    ``nblocks`` and any thread count.  Needs a symmetric list with
-    ascending rows (:func:`.neighbors.build`).
+    ``nblocks`` and any thread count.  A row's terms are computed into a
+    scratch row first, vectorised (:func:`_lj_terms`), then summed serially.
+    Needs a symmetric list with ascending rows (:func:`.neighbors.build`).
 
     Parameters
     ----------
@@ -123,71 +153,68 @@ def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
         Number of slot blocks, >= 1 (the thread count; 1 when serial).
     (others as :func:`lj_forces`)
     """
-    s2 = sigma * sigma
-    c24 = 24.0 * eps
-    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
+    box = box_scalars(L, inv_L)
+    n = xs.shape[1]
+    for b in prange(nblocks):
+        _lj_block(xs, ptr, nbr, box, rc2, sigma * sigma, 24.0 * eps, b * n // nblocks,
+                  (b + 1) * n // nblocks, f)
+
+
+@jit
+def _lj_block(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
+    """:func:`lj_forces_half` for the slots ``[lo, hi)``: writes only
+    ``f[:, lo:hi]``.  A function of its own, so that the parallel copy's
+    block runs the serial copy's code (vectorised the same way)."""
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
     f0 = f[0]
     f1 = f[1]
     f2 = f[2]
-    n = xs.shape[1]
-    for b in prange(nblocks):
-        lo = b * n // nblocks
-        hi = (b + 1) * n // nblocks
-        for i in range(lo, hi):  # partners before the block, from i's side
-            fx = f0[i]
-            fy = f1[i]
-            fz = f2[i]
-            for k in range(ptr[i], _first_above(nbr, ptr[i], ptr[i + 1], lo - 1)):
-                j = nbr[k]
-                lx, ly, lz = separation(x_[i], y_[i], z_[i], x_[j], y_[j], z_[j],
-                                        Lx, Ly, Lz, ix, iy, iz)
-                r2 = lx * lx + ly * ly + lz * lz
-                ir2 = 1.0 / r2
-                s6 = s2 * ir2
-                s6 = s6 * s6 * s6
-                ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
-                ff = ff if r2 < rc2 else 0.0 * ff
-                fx += ff * lx
-                fy += ff * ly
-                fz += ff * lz
-            f0[i] = fx
-            f1[i] = fy
-            f2[i] = fz
-        for i in range(lo, hi):
-            xi = x_[i]
-            yi = y_[i]
-            zi = z_[i]
-            fx = f0[i]
-            fy = f1[i]
-            fz = f2[i]
-            end = ptr[i + 1]
-            mid = _first_above(nbr, ptr[i], end, i)
-            cut = _first_above(nbr, mid, end, hi - 1)
-            for k in range(mid, end):
-                j = nbr[k]
-                lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
-                r2 = lx * lx + ly * ly + lz * lz
-                ir2 = 1.0 / r2
-                s6 = s2 * ir2
-                s6 = s6 * s6 * s6
-                ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
-                ff = ff if r2 < rc2 else 0.0 * ff
-                gx = ff * lx
-                gy = ff * ly
-                gz = ff * lz
-                fx += gx
-                fy += gy
-                fz += gz
-                if k < cut:  # j in this block: its term for i is -g, exactly
-                    f0[j] -= gx
-                    f1[j] -= gy
-                    f2[j] -= gz
-            f0[i] = fx
-            f1[i] = fy
-            f2[i] = fz
+    m = 0
+    for i in range(lo, hi):
+        m = max(m, ptr[i + 1] - ptr[i])
+    g = np.empty((3, m), xs.dtype)
+    gx = g[0]
+    gy = g[1]
+    gz = g[2]
+    for i in range(lo, hi):  # partners before the block, from i's side
+        a = ptr[i]
+        e = _first_above(nbr, a, ptr[i + 1], lo - 1)
+        _lj_terms(nbr, a, e, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
+        fx = f0[i]
+        fy = f1[i]
+        fz = f2[i]
+        for q in range(e - a):
+            fx += gx[q]
+            fy += gy[q]
+            fz += gz[q]
+        f0[i] = fx
+        f1[i] = fy
+        f2[i] = fz
+    for i in range(lo, hi):
+        end = ptr[i + 1]
+        a = _first_above(nbr, ptr[i], end, i)
+        c = _first_above(nbr, a, end, hi - 1) - a  # the partners inside the block
+        _lj_terms(nbr, a, end, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
+        fx = f0[i]
+        fy = f1[i]
+        fz = f2[i]
+        for q in range(c):  # j in this block: its term for i is -g, exactly
+            j = nbr[a + q]
+            fx += gx[q]
+            fy += gy[q]
+            fz += gz[q]
+            f0[j] -= gx[q]
+            f1[j] -= gy[q]
+            f2[j] -= gz[q]
+        for q in range(c, end - a):  # j after the block: its block adds its side
+            fx += gx[q]
+            fy += gy[q]
+            fz += gz[q]
+        f0[i] = fx
+        f1[i] = fy
+        f2[i] = fz
 
 
 @twin
