@@ -127,10 +127,13 @@ class PairStage(Stage):
         self.contacts = [(T(r.stiffness), T(r.damping), T(r.friction), r) for r in contacts]
         self.users = [(T(r.cutoff * r.cutoff), r.fn, r) for r in users]
         self.velocity_dependent = bool(users) or any(r.damping > 0 for r in contacts)
-        # each pair computed once per block of slots (one block per thread):
-        # the same bits as the full-list kernel, about half its work
-        self._lj = kp.lj_forces_half.pick(n)
-        self._lj_parallel = self._lj is kp.lj_forces_half.parallel
+        # float64: each pair computed once per block of slots (one block per
+        # thread), the same bits as the full-list kernel at 0.4x its time;
+        # float32 sums in float64 registers, which the half list's stores
+        # into f would round, so it keeps the full list
+        self._lj_half = half = dt == np.float64
+        self._lj = (kp.lj_forces_half if half else kp.lj_forces).pick(n)
+        self._lj_blocks = half and self._lj is kp.lj_forces_half.parallel
         self._contact = kp.contact_forces.pick(n)
         self._user = kp.pair_forces.pick(n)
         self._gather = kc.gather.pick(n)
@@ -212,9 +215,12 @@ class PairStage(Stage):
         self._gather(f, order, fc)
         if self.needs_v:
             self._gather(vs, order, self.vc)
-        nb = get_threads() if self._lj_parallel else 1
+        nb = get_threads() if self._lj_blocks else 1
         for rc2, eps, sig, _, _ in self.lj:
-            self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, nb, fc)
+            if self._lj_half:
+                self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, nb, fc)
+            else:
+                self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, fc)
         for k, g, mu, _ in self.contacts:
             self._contact(xc, self.vc, self.radius_c, ptr, nbr, L, iL, k, g, g, mu, fc)
         for rc2, fn, _ in self.users:

@@ -145,7 +145,9 @@ def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
     ascending partner order: the bits equal :func:`lj_forces`' for any
     ``nblocks`` and any thread count.  A row's terms are computed into a
     scratch row first, vectorised (:func:`_lj_terms`), then summed serially.
-    Needs a symmetric list with ascending rows (:func:`.neighbors.build`).
+    Needs a symmetric list with ascending rows (:func:`.neighbors.build`)
+    and float64 arrays (float32 terms would be rounded in ``f``: use
+    :func:`lj_forces`).
 
     Parameters
     ----------
