@@ -5,6 +5,12 @@ liquid (the melt's density, positions jittered by 0.1 sigma) in its cell
 order, its list built once (cutoff 2.5, skin 0.3); the two kernels run
 alternately ``repeats`` times each, and the best time of each is printed with
 the load average.  It also checks that the two give the same bits.
+
+``python -m bench.lj_half melt [cells] [steps] [repeats] [threads]``: the
+whole LJ melt (:func:`bench.lj_melt.run`'s scene, 20 warm steps, then
+``steps`` timed), the pair stage on either kernel, alternating; prints the
+best atom-steps per second of each and whether the final states agree bit
+for bit.
 """
 
 import os
@@ -17,7 +23,7 @@ import fastparticles as fp
 from fastparticles.kernels import neighbors as kn
 from fastparticles.kernels import pairs as kp
 
-from .lj_melt import RC, SKIN, fcc
+from .lj_melt import DT, RC, SKIN, fcc, melt_scene
 
 
 def setup(cells):
@@ -57,5 +63,36 @@ def main(cells=20, repeats=10, threads=1):
     return best, same
 
 
+def melt_once(cells, steps, kernel):
+    s = melt_scene(cells)
+    _ = s.f  # bind the stage
+    st = s.plan().forces[0]
+    if kernel == "full":  # the stage as it was: the full-list kernel
+        st._lj, st._lj_half = kp.lj_forces.pick(st.n), False
+    s.step(DT, 20, method="verlet")
+    t0 = time.perf_counter()
+    s.step(DT, steps, method="verlet")
+    wall = time.perf_counter() - t0
+    return s.x.shape[0] * steps / wall, s.x.copy(), st.builds
+
+
+def melt(cells=20, steps=100, repeats=3, threads=1):
+    fp.set_threads(threads)
+    best, xs = {"full": 0.0, "half": 0.0}, {}
+    for _ in range(repeats):
+        for name in ("full", "half"):
+            rate, x, builds = melt_once(cells, steps, name)
+            best[name] = max(best[name], rate)
+            xs[name] = x
+    same = bool(np.array_equal(xs["full"].view(np.int64), xs["half"].view(np.int64)))
+    print(f"melt N={xs['half'].shape[0]} threads={threads} full {best['full'] / 1e6:.3f} M "
+          f"half {best['half'] / 1e6:.3f} M atom-steps/s  builds {builds}  same bits: {same}"
+          f"  load {os.getloadavg()[0]:.2f}", flush=True)
+    return best, same
+
+
 if __name__ == "__main__":
-    main(*[int(v) for v in sys.argv[1:]])
+    if sys.argv[1:2] == ["melt"]:
+        melt(*[int(v) for v in sys.argv[2:]])
+    else:
+        main(*[int(v) for v in sys.argv[1:]])

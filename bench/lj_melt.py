@@ -89,8 +89,10 @@ def profile(cells=20, repeats=5, threads=None):
     def build_one_pass():
         kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L, cap)
 
-    def force():
-        st._lj(st.xc, st.nl.ptr, st.nl.nbr, st.L, st.inv_L, rc2, eps, sig, st.fc)
+    blocks = (fp.get_threads() if st._lj_blocks else 1,) if st._lj_half else ()
+
+    def force():  # the half-list kernel takes the block count
+        st._lj(st.xc, st.nl.ptr, st.nl.nbr, st.L, st.inv_L, rc2, eps, sig, *blocks, st.fc)
 
     def copies():
         st._gather(xs, st.order, st.xc)
