@@ -1,4 +1,5 @@
-"""Pair forces and energies over a full neighbor list.
+"""Pair forces and energies over a full neighbor list (``lj_forces_half``:
+the LJ forces with each pair computed once, the same bits).
 
 Every kernel loops over particles ``i`` (``prange``) and, for each, over its
 neighbours ``j`` in the list's order (ascending), with ``l = x_i - x_j``
@@ -104,11 +105,10 @@ def _first_above(nbr, lo, hi, v):
 
 @inline
 def _lj_terms(nbr, a, b, xi, yi, zi, x_, y_, z_, box, rc2, s2, c24, gx, gy, gz):
-    """``g[:, q]``, the LJ force on i from ``j = nbr[a + q]`` [N], for
-    ``q < b - a`` (``box``: :func:`._lanes.box_scalars`).  The partners'
-    positions are copied out first: LLVM vectorises the arithmetic over
-    contiguous arrays but not over indexed loads, and lane-wise IEEE
-    operations give the scalar loop's bits."""
+    # g[:, q] = the LJ force on i from j = nbr[a + q] [N], q < b - a.  The
+    # partners' positions are copied out first: LLVM vectorises the
+    # arithmetic over contiguous arrays, not over indexed loads, and
+    # lane-wise IEEE operations give the scalar loop's bits.
     Lx, Ly, Lz, ix, iy, iz = box
     for q in range(b - a):
         j = nbr[a + q]
@@ -129,25 +129,36 @@ def _lj_terms(nbr, a, b, xi, yi, zi, x_, y_, z_, box, rc2, s2, c24, gx, gy, gz):
         gz[q] = ff * lz
 
 
+@inline
+def _add_terms(gx, gy, gz, m, f0, f1, f2, i):
+    # f[:, i] += g[:, q] for q < m, in order (a float64 sum)
+    fx = f0[i]
+    fy = f1[i]
+    fz = f2[i]
+    for q in range(m):
+        fx += gx[q]
+        fy += gy[q]
+        fz += gz[q]
+    f0[i] = fx
+    f1[i] = fy
+    f2[i] = fz
+
+
 @twin
 def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
     """:func:`lj_forces` with each pair inside a block of slots computed once.
 
-    The slots are cut into ``nblocks`` runs (one per thread).  A block
-    first adds, to each of its particles, the pairs with a partner before
-    the block (the start of the ascending row), computed from its own side;
-    then it sweeps its rows in ascending order, computing each pair
-    ``(i, j > i)`` once and adding ``F`` to ``i`` and ``-F`` to ``j`` when
-    ``j`` is in the block (a partner after the block adds to ``i`` only: its
-    block computes the pair from its side).  ``-F`` is the exact negation of
-    the term ``j`` computes for ``i`` (the minimum image of ``-l`` is
-    ``-l``), so every particle still adds ``f[:, i]``, then its pairs in
-    ascending partner order: the bits equal :func:`lj_forces`' for any
-    ``nblocks`` and any thread count.  A row's terms are computed into a
-    scratch row first, vectorised (:func:`_lj_terms`), then summed serially.
-    Needs a symmetric list with ascending rows (:func:`.neighbors.build`)
-    and float64 arrays (float32 terms would be rounded in ``f``: use
-    :func:`lj_forces`).
+    The slots are cut into ``nblocks`` runs (one per thread).  A block first
+    adds to each of its particles the pairs with a partner before the block
+    (the start of its ascending row), from its own side; then it sweeps its
+    rows in ascending order, computing each pair ``(i, j > i)`` once: ``g``
+    goes to ``i``, and ``-g`` to ``j`` when ``j`` is in the block (else j's
+    block computes the pair from its side).  ``-g`` is exactly j's term for
+    i (the minimum image of ``-l`` is ``-l``), so each particle still adds
+    its pairs to ``f[:, i]`` in ascending partner order: the bits equal
+    :func:`lj_forces`' for any ``nblocks`` and thread count.  Needs a
+    symmetric list with ascending rows (:func:`.neighbors.build`) and
+    float64 (a float32 ``f`` would round each ``-g``: use :func:`lj_forces`).
 
     Parameters
     ----------
@@ -164,9 +175,8 @@ def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
 
 @jit
 def _lj_block(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
-    """:func:`lj_forces_half` for the slots ``[lo, hi)``: writes only
-    ``f[:, lo:hi]``.  A function of its own, so that the parallel copy's
-    block runs the serial copy's code (vectorised the same way)."""
+    # lj_forces_half for the slots [lo, hi), writing only f[:, lo:hi]; a
+    # function of its own so the parallel copy runs the serial copy's code
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -184,39 +194,17 @@ def _lj_block(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
         a = ptr[i]
         e = _first_above(nbr, a, ptr[i + 1], lo - 1)
         _lj_terms(nbr, a, e, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
-        fx = f0[i]
-        fy = f1[i]
-        fz = f2[i]
-        for q in range(e - a):
-            fx += gx[q]
-            fy += gy[q]
-            fz += gz[q]
-        f0[i] = fx
-        f1[i] = fy
-        f2[i] = fz
-    for i in range(lo, hi):
+        _add_terms(gx, gy, gz, e - a, f0, f1, f2, i)
+    for i in range(lo, hi):  # partners after i: each pair once
         end = ptr[i + 1]
         a = _first_above(nbr, ptr[i], end, i)
-        c = _first_above(nbr, a, end, hi - 1) - a  # the partners inside the block
         _lj_terms(nbr, a, end, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
-        fx = f0[i]
-        fy = f1[i]
-        fz = f2[i]
-        for q in range(c):  # j in this block: its term for i is -g, exactly
+        for q in range(_first_above(nbr, a, end, hi - 1) - a):  # j in this block
             j = nbr[a + q]
-            fx += gx[q]
-            fy += gy[q]
-            fz += gz[q]
             f0[j] -= gx[q]
             f1[j] -= gy[q]
             f2[j] -= gz[q]
-        for q in range(c, end - a):  # j after the block: its block adds its side
-            fx += gx[q]
-            fy += gy[q]
-            fz += gz[q]
-        f0[i] = fx
-        f1[i] = fy
-        f2[i] = fz
+        _add_terms(gx, gy, gz, end - a, f0, f1, f2, i)
 
 
 @twin
