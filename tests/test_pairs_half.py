@@ -40,7 +40,7 @@ def test_half_list_same_bits_as_full_list_for_any_block_count(force, periodic):
     ref_bits = ref.view(np.int64)
     # 1 block, a few uneven ones, one particle per block (every pair crosses),
     # more blocks than particles (empty blocks)
-    for blocks in (1, 2, 3, 7, n, n + 5):
+    for blocks in (1, 2, 3, 7, n, n + 5, 0):  # 0: taken as 1
         got = _half(xs, nl, f0, blocks)
         assert np.array_equal(got.view(np.int64), ref_bits), blocks
     # and the physics: the closed form -dU/dr summed over all pairs

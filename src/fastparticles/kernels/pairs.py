@@ -168,6 +168,7 @@ def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
     """
     box = box_scalars(L, inv_L)
     n = xs.shape[1]
+    nblocks = max(nblocks, 1)  # 0 blocks would add nothing
     for b in prange(nblocks):
         _lj_block(xs, ptr, nbr, box, rc2, sigma * sigma, 24.0 * eps, b * n // nblocks,
                   (b + 1) * n // nblocks, f)
