@@ -173,3 +173,37 @@ def test_missing_pair_member_in_a_version_2_file(tmp_path):
     write(tmp_path / "bad.npz", data)
     with pytest.raises(ValueError, match="'contact_damping' is missing"):
         fp.Scene.load(tmp_path / "bad.npz", pair_forces=[soft])
+
+
+def stepped_checkpoint(tmp_path):
+    s = pair_scene()
+    s.step(1e-3, 5, method="verlet")
+    return members(s.save(tmp_path / "c.npz"))
+
+
+@pytest.mark.parametrize("corrupt,why", [
+    (lambda d: d["pair_x_at_sort"].__setitem__((0, 1, 3), np.nan), "finite"),
+    (lambda d: d.update(pair_x_at_sort=np.concatenate([d["pair_x_at_sort"]] * 2)), "at most 1"),
+    (lambda d: d.update(pair_x_at_sort=d["pair_x_at_sort"][:, :, :-1]), "shape"),
+], ids=["nan", "two-sets", "shape"])
+def test_bad_cell_order_positions_name_the_file_and_field(tmp_path, corrupt, why):
+    # The pair stage's last cell-order positions (version 3) are untrusted
+    # input like every member.
+    data = stepped_checkpoint(tmp_path)
+    assert data["pair_x_at_sort"].shape[0] == 1
+    corrupt(data)
+    write(tmp_path / "bad.npz", data)
+    with pytest.raises(ValueError) as e:
+        fp.Scene.load(tmp_path / "bad.npz", pair_forces=[soft])
+    msg = str(e.value)
+    assert "'pair_x_at_sort'" in msg and why in msg, msg
+
+
+def test_version_2_file_without_cell_order_loads_and_steps(tmp_path):
+    data = stepped_checkpoint(tmp_path)
+    del data["pair_x_at_sort"]
+    data["version"] = np.array(2)
+    write(tmp_path / "v2.npz", data)
+    t = fp.Scene.load(tmp_path / "v2.npz", pair_forces=[soft])
+    t.step(1e-3, 5, method="verlet")
+    assert np.isfinite(t.x).all()

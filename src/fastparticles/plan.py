@@ -161,6 +161,21 @@ class Plan:
         """The force stages' names, in stage order."""
         return [st.name for st in self.forces]
 
+    def history(self):
+        """``{stage name: stage.history()}`` of the stages that have one."""
+        out = {}
+        for st in self.forces:
+            h = st.history()
+            if h is not None:
+                out[st.name] = h
+        return out
+
+    def restore_history(self, history):
+        """Give each stage its part of :meth:`history` back (a checkpoint)."""
+        for st in self.forces:
+            if st.name in history:
+                st.restore_history(history[st.name])
+
     def potential_energy(self, xs):
         """Potential energy [J] of every force that has one, at ``xs``."""
         pot = 0.0

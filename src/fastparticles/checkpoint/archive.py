@@ -9,7 +9,8 @@ import numpy as np
 from numpy.lib import format as npy_format
 
 FORMAT = "fastparticles-checkpoint"
-VERSION = 2  # 2: radius, the Box and the pair records (a version-1 file has none)
+VERSION = 3  # 2: radius, the Box and the pair records (a version-1 file has none);
+# 3: the pair stage's cell-order positions (a version-2 file resumes with a fresh order)
 
 # Each known member: (kind, shape).  Kinds: "scene" (the scene's dtype),
 # "f8", "int" (signed integers), "bool", "str".  Letters in a shape are sizes
@@ -34,6 +35,8 @@ _MEMBERS = {
     "contact_stiffness": ("f8", ("C",)), "contact_damping": ("f8", ("C",)),
     "contact_friction": ("f8", ("C",)), "contact_skin": ("f8", ("C",)),
     "pair_forces": ("str", ("Q",)), "pair_cutoff": ("f8", ("Q",)), "pair_skin": ("f8", ("Q",)),
+    # The pair stage's last cell-order positions (K = 1), or none (K = 0).
+    "pair_x_at_sort": ("scene", ("K", 3, "N")),
 }
 #: The first version that has a member (absent: 1); an older file is read
 #: as having none of the member's items (no radius: all 0).
@@ -41,6 +44,7 @@ _SINCE = {name: 2 for name in ("radius", "box_lo", "box_hi", "box_periodic", "lj
                                "lj_sigma", "lj_cutoff", "lj_shift", "lj_skin",
                                "contact_stiffness", "contact_damping", "contact_friction",
                                "contact_skin", "pair_forces", "pair_cutoff", "pair_skin")}
+_SINCE["pair_x_at_sort"] = 3
 _HEAD = ("format", "version", "dtype")  # read first: they say how to read the rest
 
 
@@ -185,6 +189,8 @@ def _absent(name, ar):
     kind, template = _MEMBERS[name]
     if name == "radius":
         return np.zeros(ar.dims["N"][0], ar.scene_dtype)
+    if name == "pair_x_at_sort":
+        return np.zeros((0, 3, ar.dims["N"][0]), ar.scene_dtype)
     dt = {"f8": np.float64, "bool": bool, "str": str}[kind]
     return np.zeros(tuple(0 if isinstance(t, str) else t for t in template), dt)
 

@@ -219,4 +219,16 @@ def load(cls, path, fields=None, pair_forces=None):
     st.t = t
     st.h = None if math.isnan(h) else h
     contents_changed(scene)
+    sort_x = data["pair_x_at_sort"]
+    if sort_x.shape[0] > 1:
+        raise ValueError(f"{path}: checkpoint field 'pair_x_at_sort' holds "
+                         f"{sort_x.shape[0]} position sets; at most 1")
+    if sort_x.shape[0] == 1:
+        if "pairs" not in [s.name for s in scene.plan().forces]:
+            raise ValueError(f"{path}: checkpoint field 'pair_x_at_sort' is given, but the "
+                             "scene has no pair forces")
+        try:
+            scene.plan().restore_history({"pairs": {"x_at_sort": sort_x[0]}})
+        except ValueError as exc:
+            raise ValueError(f"{path}: checkpoint field 'pair_x_at_sort': {exc}") from None
     return scene

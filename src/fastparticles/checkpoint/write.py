@@ -44,6 +44,9 @@ def _arrays(scene):
     # The adaptive controller's next step size (NaN: none chosen yet).
     out["controller_h"] = np.float64(np.nan if st.h is None else st.h)
     out.update(_pair_arrays(m))
+    hist = scene.plan().history().get("pairs")
+    out["pair_x_at_sort"] = (hist["x_at_sort"][None] if hist is not None else
+                             np.zeros((0, 3, st.xs.shape[1]), st.xs.dtype))
     return out
 
 

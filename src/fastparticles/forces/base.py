@@ -171,3 +171,12 @@ class Stage:
 
     def stiffness(self, w, mass):
         return None
+
+    def history(self):
+        """Arrays the stage's future results depend on beyond the state
+        (``{name: array}``), for checkpoints; None: nothing."""
+        return None
+
+    def restore_history(self, arrays):  # pragma: no cover - stages with a history override
+        """Take back what :meth:`history` gave (a loaded checkpoint)."""
+        raise NotImplementedError

@@ -176,6 +176,19 @@ class PairStage(Stage):
         self.nl = None
         self.sorts += 1
 
+    def history(self):
+        """The positions of the last cell-order renewal: the order, and so each
+        particle's summation order, is a function of them (``_sort``), and so
+        are the later renewals; a checkpoint keeps them so that a resumed run
+        has the bits of the uninterrupted one."""
+        return None if self.order is None else {"x_at_sort": self.x_at_sort}
+
+    def restore_history(self, arrays):
+        x = np.ascontiguousarray(arrays["x_at_sort"], self.dtype)
+        if x.shape != (3, self.n) or not kc.extent(x)[0]:
+            raise ValueError(f"x_at_sort: must be ({3}, {self.n}) finite positions")
+        self._sort(x)
+
     def neighbors(self, xs):
         """The Verlet list valid at ``xs`` in slot indices (rebuilt when a
         particle moved more than skin/2 since the last build), with
