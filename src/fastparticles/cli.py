@@ -358,6 +358,16 @@ def main(argv=None):
     runner.STOP = None  # a stop asked of an earlier in-process call does not carry over
     term = (signal.signal(signal.SIGTERM, terminated) if args.command == "run" and
             threading.current_thread() is threading.main_thread() else None)
+    unraisable = sys.unraisablehook
+    if term is not None:
+        def quiet_stop(info):
+            # The SystemExit of ``terminated`` raised inside a ctypes callback
+            # (Numba compiling) cannot propagate; runner.STOP carries it to the
+            # next frame, so Python's "Exception ignored ... Traceback" report
+            # of it is noise to the user.
+            if not isinstance(info.exc_value, SystemExit):
+                unraisable(info)
+        sys.unraisablehook = quiet_stop
     try:
         return COMMANDS[args.command][2](args)
     except (SceneFileError, MissingExtra) as e:
@@ -381,6 +391,7 @@ def main(argv=None):
         warnings.showwarning = shown
         if term is not None:
             signal.signal(signal.SIGTERM, term)
+            sys.unraisablehook = unraisable
 
 
 if __name__ == "__main__":

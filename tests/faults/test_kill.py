@@ -73,3 +73,36 @@ def test_sigterm_mid_run_removes_the_partial_and_the_lock(tmp_path, reap, fmt, n
     assert "Traceback" not in err, err
     assert sorted(os.listdir(tmp_path)) == ["s.toml", "user.txt"]  # no output, partial, lock
     assert user.read_text() == "the user's own file"
+
+
+def test_sigterm_inside_a_ctypes_callback_prints_no_traceback(tmp_path):
+    # SIGTERM arriving while Numba compiles runs the CLI's handler inside a
+    # ctypes callback, where its SystemExit cannot propagate: Python printed
+    # "Exception ignored on calling ctypes callback ... Traceback" (the run
+    # still stopped, through runner.STOP, with exit 143).  Made deterministic
+    # here: a ctypes callback that signals the process itself, just before
+    # the run starts.
+    import subprocess
+    import sys
+    (tmp_path / "s.toml").write_text(scene(n=200, steps=100_000, every=10))
+    out = tmp_path / "r.npz"
+    code = f"""
+import ctypes, os, signal, sys
+import fastparticles.runner as runner
+from fastparticles import cli
+real = runner.execute
+CB = ctypes.CFUNCTYPE(None)
+def inside():
+    os.kill(os.getpid(), signal.SIGTERM)
+cb = CB(inside)
+def execute(*a, **k):
+    cb()  # the handler runs in here; its SystemExit is swallowed
+    return real(*a, **k)
+runner.execute = execute
+sys.exit(cli.main(["run", {str(tmp_path / "s.toml")!r}, "--out", {str(out)!r}]))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 128 + signal.SIGTERM, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["s.toml"]  # no output, partial or lock
