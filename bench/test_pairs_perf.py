@@ -148,10 +148,9 @@ def test_stage_scaling(benchmark, n, part):
             kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L)
     else:
         f = np.zeros_like(st.xc)
-        rc2, eps, sig = st.lj[0][:3]
 
         def go():
-            st._lj(st.xc, st.nl.ptr, st.nl.nbr, st.L, st.inv_L, rc2, eps, sig, f)
+            st.lj_into(f)
     run_bench(benchmark, go, particles=s.x.shape[0], steps=1, rounds=3,
               info=dict(scene="lj_melt", path="pair stage " + part,
                         pairs_per_particle=st.nl.nbr.shape[0] / s.x.shape[0]))

@@ -217,6 +217,18 @@ class PairStage(Stage):
         self.builds += 1
         return self.nl
 
+    def lj_into(self, fc):
+        """Add the Lennard-Jones forces of the current list into ``fc`` (3, N),
+        in slot order (``self.xc``): the LJ part of :meth:`add_forces`, also
+        what the benchmarks time."""
+        nl, L, iL = self.nl, self.L, self.inv_L
+        nb = get_threads() if self._lj_blocks else 1
+        for rc2, eps, sig, _, _ in self.lj:
+            if self._lj_half:
+                self._lj(self.xc, nl.ptr, nl.nbr, L, iL, rc2, eps, sig, nb, fc)
+            else:
+                self._lj(self.xc, nl.ptr, nl.nbr, L, iL, rc2, eps, sig, fc)
+
     def add_forces(self, xs, vs, t, f):
         nl = self.neighbors(xs)
         if nl is None:  # blown up: NaN forces, so the guard reports it
@@ -229,12 +241,7 @@ class PairStage(Stage):
         self._gather(f, order, fc)
         if self.needs_v:
             self._gather(vs, order, self.vc)
-        nb = get_threads() if self._lj_blocks else 1
-        for rc2, eps, sig, _, _ in self.lj:
-            if self._lj_half:
-                self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, nb, fc)
-            else:
-                self._lj(xc, ptr, nbr, L, iL, rc2, eps, sig, fc)
+        self.lj_into(fc)
         for k, g, mu, _ in self.contacts:
             self._contact(xc, self.vc, self.radius_c, ptr, nbr, L, iL, k, g, g, mu, fc)
         for rc2, fn, _ in self.users:
