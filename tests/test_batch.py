@@ -281,6 +281,14 @@ def _gone(pid):
         return True
 
 
+def _sigint_default():
+    # A test run started in the background by a shell (``cmd &``) inherits
+    # SIGINT ignored, and Python then installs no KeyboardInterrupt handler
+    # in the batch process: give the child the default, as a terminal does.
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sigint_to_the_batch_process_alone_stops_its_workers(tmp_path):
@@ -292,7 +300,8 @@ def test_sigint_to_the_batch_process_alone_stops_its_workers(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "fastparticles.cli", "batch", d / "p.toml",
                              d / "q.toml", "--out", out, "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # its own group: the signal is to it only
+                            start_new_session=True,  # its own group: the signal is to it only
+                            preexec_fn=_sigint_default)
     try:
         # each worker's partial output names its pid: both scenes are running
         wait_for(lambda: out.is_dir() and len([n for n in os.listdir(out)
@@ -348,7 +357,7 @@ def test_interrupting_a_dask_batch_stops_its_running_scenes(tmp_path, dask_clust
     proc = subprocess.Popen([sys.executable, "-m", "fastparticles.cli", "batch", d / "p.toml",
                              d / "q.toml", "--out", out, "--scheduler", dask_cluster],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_sigint_default)
     try:
         wait_for(lambda: out.is_dir() and len([n for n in os.listdir(out)
                                                 if ".partial-" in n]) == 2, 240,
