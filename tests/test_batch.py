@@ -376,3 +376,24 @@ def test_interrupting_a_dask_batch_stops_its_running_scenes(tmp_path, dask_clust
     r = cli("batch", d / "p.toml", "--out", tmp_path / "again", "--scheduler", dask_cluster,
             "--steps", 20, timeout=240)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_a_stop_file_that_cannot_be_written_still_cancels(tmp_path, capsys):
+    # Ctrl-C on a Dask batch whose output directory is full (or gone): the
+    # stop file cannot be made; the queued scenes are cancelled anyway and the
+    # interrupt is not replaced by an OSError.
+    class Client:
+        cancelled = None
+
+        def cancel(self, futures):
+            self.cancelled = futures
+
+    class Distributed:
+        @staticmethod
+        def wait(futures, timeout):
+            raise AssertionError("nothing to wait for without a stop file")
+
+    client = Client()
+    batch._stop_dask(Distributed, client, ["f1", "f2"], str(tmp_path / "missing" / ".stop"))
+    assert client.cancelled == ["f1", "f2"]
+    assert "could not write the stop file" in capsys.readouterr().err

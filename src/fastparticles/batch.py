@@ -130,7 +130,7 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
     for job, spec in specs:
         try:  # something in the way that even --force does not replace
             runner.check_not_input(job.out, spec)
-            _check_not_read(job.out, read)
+            runner.check_not_read_by_others(job.out, read)
             outputs.check_target(job.out, fmt, force=True)
         except outputs.OutputRefused as e:
             done.append(_result(job, "failed", str(e)))
@@ -140,22 +140,6 @@ def plan(paths, out_dir, fmt="npz", force=False, overrides=None):
             continue
         jobs.append(job)
     return jobs, done
-
-
-def _check_not_read(out, read):
-    """Refuse an output that another scene of the batch reads (its scene file
-    or a referenced file): the scenes run at once, so one would replace the
-    file while another reads it, or read a half-run result."""
-    real = os.path.realpath(out)
-    for path, scene in read:
-        try:
-            same = os.path.samefile(out, path)
-        except (OSError, ValueError):
-            same = real == os.path.realpath(path)
-        if same:
-            raise outputs.OutputRefused(
-                f"{out}: {scene} reads this file ({path}); the batch would replace it while "
-                "that scene runs: use another output directory, or copy the file first")
 
 
 def _exit_when_orphaned(parent):
@@ -351,8 +335,13 @@ def run_dask(jobs, address, fn=run_job, timeout=60):
 
 def _stop_dask(distributed, client, futures, stop):
     """Stop an interrupted Dask batch's scenes (see :func:`run_dask`)."""
-    fd = os.open(stop, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-    os.close(fd)
+    try:
+        os.close(os.open(stop, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+    except OSError as e:  # a full disk, say: the interrupt still goes through
+        print(f"batch: could not write the stop file {stop} ({e.strerror}); scenes already "
+              "running on the workers may run on and commit their outputs", file=sys.stderr)
+        client.cancel(futures)
+        return
     try:
         distributed.wait(futures, timeout=STOP_WAIT)
     except Exception:  # timed out: the cancel below is all that is left

@@ -234,6 +234,27 @@ def check_not_input(out, spec):
                                 "input: choose another --out")
 
 
+def check_not_read_by_others(out, read):
+    """Refuse an output ``out`` that another scene of a batch reads: ``read``
+    lists ``(path, scene file)`` for every file of every scene (:func:`inputs`);
+    the scenes run at once, so one would replace the file while another reads
+    it, or read a half-run result.  Raises ``outputs.OutputRefused``."""
+    import os
+
+    from .outputs import OutputRefused
+
+    real = os.path.realpath(out)
+    for path, scene in read:
+        try:
+            same = os.path.samefile(out, path)
+        except (OSError, ValueError):
+            same = real == os.path.realpath(path)
+        if same:
+            raise OutputRefused(
+                f"{out}: {scene} reads this file ({path}); the batch would replace it while "
+                "that scene runs: use another output directory, or copy the file first")
+
+
 def run_file(path, out=None, fmt=None, progress=False, force=False, **overrides):
     """Load, check, build and run the scene file ``path``; write ``out`` if given.
 
