@@ -112,3 +112,37 @@ def test_nan_written_between_short_calls_is_seen_within_check_every(method):
     assert s.t == pytest.approx(1e-3 * (20 + steps), rel=1e-12)
     assert err.value.particle == 650
     assert np.isfinite(s.x[:650]).all() and np.isfinite(s.x[651:]).all()
+
+
+@pytest.mark.parametrize("method", EULERS)
+def test_short_calls_skip_the_start_scan_until_check_every(method, monkeypatch):
+    # The point of guard.SHORT_CALL: one-step calls do not pay a scan each.
+    # Counted here, with check_every=10: the first one-step call after a long
+    # call scans (20 steps have passed since the long call's scan), the next
+    # nine do not, the one after them does; a call of SHORT_CALL steps does.
+    from fastparticles import guard as g
+    scans = []
+
+    class Counting:
+        def __init__(self, twin):
+            self.twin = twin
+
+        def pick(self, n):
+            fn = self.twin.pick(n)
+
+            def counted(*a):
+                scans.append(1)
+                return fn(*a)
+            return counted
+    s = rain()
+    s.step(1e-3, n=20, method=method, check_every=10)  # a long call: scans at its start
+    monkeypatch.setattr(g.kguard, "scan", Counting(g.kguard.scan))
+    s.step(1e-3, n=1, method=method, check_every=10)
+    assert scans == [1]
+    for _ in range(9):
+        s.step(1e-3, n=1, method=method, check_every=10)
+    assert scans == [1]
+    s.step(1e-3, n=1, method=method, check_every=10)
+    assert scans == [1, 1]
+    s.step(1e-3, n=g.SHORT_CALL, method=method, check_every=10)  # not short: scans
+    assert scans == [1, 1, 1]
