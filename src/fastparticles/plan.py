@@ -163,12 +163,7 @@ class Plan:
 
     def history(self):
         """``{stage name: stage.history()}`` of the stages that have one."""
-        out = {}
-        for st in self.forces:
-            h = st.history()
-            if h is not None:
-                out[st.name] = h
-        return out
+        return {st.name: h for st in self.forces if (h := st.history()) is not None}
 
     def restore_history(self, history):
         """Give each stage its part of :meth:`history` back (a checkpoint)."""

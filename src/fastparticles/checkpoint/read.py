@@ -219,7 +219,13 @@ def load(cls, path, fields=None, pair_forces=None):
     st.t = t
     st.h = None if math.isnan(h) else h
     contents_changed(scene)
-    sort_x = data["pair_x_at_sort"]
+    _restore_pair_order(scene, data["pair_x_at_sort"], path)
+    return scene
+
+
+def _restore_pair_order(scene, sort_x, path):
+    """Give the pair stage the positions of its last cell-order renewal
+    (version 3), so the resumed run sums its pairs in the same order."""
     if sort_x.shape[0] > 1:
         raise ValueError(f"{path}: checkpoint field 'pair_x_at_sort' holds "
                          f"{sort_x.shape[0]} position sets; at most 1")
@@ -231,4 +237,3 @@ def load(cls, path, fields=None, pair_forces=None):
             scene.plan().restore_history({"pairs": {"x_at_sort": sort_x[0]}})
         except ValueError as exc:
             raise ValueError(f"{path}: checkpoint field 'pair_x_at_sort': {exc}") from None
-    return scene
