@@ -8,6 +8,7 @@ import zipfile
 import numba
 import numpy as np
 import pytest
+from tiers import F32_SLOW
 
 import fastparticles as fp
 from fastparticles.checkpoint import archive
@@ -53,7 +54,7 @@ def same_records(a, b):
                 assert np.array_equal(getattr(fa, name), getattr(fb, name))
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dtype", [np.float64, F32_SLOW])
 def test_round_trip_keeps_radius_box_and_records(tmp_path, dtype):
     s = pair_scene(dtype)
     s.step(2e-3, 7, method="verlet")

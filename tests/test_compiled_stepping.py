@@ -7,6 +7,7 @@ step from Python."""
 import numba
 import numpy as np
 import pytest
+from tiers import F32_SLOW
 
 import fastparticles as fp
 from fastparticles import _jit, builders
@@ -86,7 +87,8 @@ SCENES = {
 
 
 @pytest.mark.filterwarnings("ignore::fastparticles.StabilityWarning")  # euler on undamped
-@pytest.mark.parametrize("scene", sorted(SCENES))
+@pytest.mark.parametrize("scene", [pytest.param(k, marks=pytest.mark.slow) if "float32" in k else k
+                                   for k in sorted(SCENES)])
 @pytest.mark.parametrize("method", METHODS)
 def test_same_bits_as_python_steps(method, scene, monkeypatch):
     build = SCENES[scene]
@@ -101,7 +103,7 @@ def test_same_bits_as_python_steps(method, scene, monkeypatch):
         assert _runner(build(), method) is not None
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dtype", [np.float64, F32_SLOW])
 @pytest.mark.parametrize("method", ["rk4", "verlet", "symplectic_euler"])
 def test_staged_size_and_thread_copies(method, dtype, monkeypatch):
     """A cloth of ``STAGED_SPRINGS`` size (the Python path runs the staged

@@ -9,6 +9,7 @@ float64, with the serial and the parallel kernels.
 
 import numpy as np
 import pytest
+from tiers import F32_SLOW
 
 import fastparticles as fp
 from fastparticles import _jit, methods
@@ -67,7 +68,7 @@ def kernels(request, monkeypatch):
 
 
 @pytest.mark.parametrize("method", FUSED)
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dtype", [np.float64, F32_SLOW])
 @pytest.mark.parametrize("drag", [False, True])
 @pytest.mark.parametrize("planes", [0, 1, 3])
 @pytest.mark.parametrize("pins", [False, True])
@@ -219,7 +220,7 @@ def naive_derivative(scene):
     return f, f * scene.inv_mass.astype(np.float64)[:, None]
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dtype", [np.float64, F32_SLOW])
 @pytest.mark.parametrize("drag", [False, True])
 @pytest.mark.parametrize("uniform", [False, True])
 def test_one_pass_derivative(kernels, dtype, drag, uniform):

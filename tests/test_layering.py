@@ -92,6 +92,26 @@ def test_kernels_import_only_jit_and_kernels():
                        for d in GRAPH[m]), m
 
 
-@pytest.mark.parametrize("name", sorted(m for m in MODULES if "kernels" not in m))
+ALONE = sorted(m for m in MODULES if "kernels" not in m)
+
+# One interpreter imports each module first in turn: the package's modules
+# are dropped from sys.modules before each import (numpy and numba stay
+# loaded), so an import that works only after another module fails here.
+_EACH_ALONE = """
+import importlib, sys
+for name in sys.argv[1:]:
+    for m in [m for m in sys.modules if m == "fastparticles" or m.startswith("fastparticles.")]:
+        del sys.modules[m]
+    importlib.import_module(name)
+"""
+
+
+def test_each_module_imports_first_in_a_fresh_package():
+    subprocess.run([sys.executable, "-c", _EACH_ALONE, *ALONE], check=True, timeout=300)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ALONE)
 def test_each_module_imports_alone(name):
+    # The same in a fresh interpreter per module (about 0.5 s each).
     subprocess.run([sys.executable, "-c", f"import {name}"], check=True, timeout=300)

@@ -45,7 +45,8 @@ def force(request, monkeypatch):
     return request.param
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32], ids=["f64", "f32"])
+@pytest.mark.parametrize("dtype", [pytest.param(np.float64, id="f64"),
+                                   pytest.param(np.float32, marks=pytest.mark.slow, id="f32")])
 def test_free_matches_brute_force(force, dtype):
     rng = np.random.default_rng(7)
     # a uniform block, a dense cluster and a thin sheet: cells of every fill

@@ -88,8 +88,10 @@ def _box(n, steps, method, speed=300.0, seed=0):
 @pytest.mark.parametrize("method", METHODS)
 def test_closed_box_quick(method):
     # The adaptive methods locate every impact inside their step, so their
-    # step fits the closest pair of impacts: fewer steps for them.
-    _box(2000, 20 if methods.get(method).adaptive else 100, method)
+    # step fits the closest pair of impacts (its cost grows like n^2): fewer
+    # particles and steps for them; the full tier runs 5000 for 2000 steps.
+    adaptive = methods.get(method).adaptive
+    _box(600 if adaptive else 2000, 20 if adaptive else 100, method)
 
 
 @STRESS
