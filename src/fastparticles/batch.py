@@ -257,8 +257,9 @@ def _dask_task(fn, job, dask_threads_per_host, stop=None):
     # outputs, which the workers see at the same path).  A running task cannot
     # be cancelled from outside, so a watcher raises SystemExit in the task's
     # thread, as a signal does in the CLI (between bytecodes: within one chunk
-    # of steps), and sets runner.STOP for the case where that is swallowed
-    # (inside Numba's compiler); the writer removes its partial.
+    # of steps), but not while the task is inside Numba's compiler, where the
+    # exception would be swallowed and break the compile: runner.STOP then
+    # stops the run at its next frame.  The writer removes its partial.
     done = threading.Event()
     lock = threading.Lock()
     task = threading.get_ident()
@@ -272,10 +273,11 @@ def _dask_task(fn, job, dask_threads_per_host, stop=None):
         while not done.wait(STOP_POLL):
             if os.path.exists(stop):
                 runner.request_stop(130)
-                with lock:
-                    if not done.is_set():
+                with lock:  # not inside Numba's compiler (runner.in_numba): next poll
+                    if not done.is_set() and not runner.in_numba(
+                            sys._current_frames().get(task)):
                         raise_in_task(SystemExit)
-                return
+                        return
     threading.Thread(target=watch, daemon=True, name="fastparticles-dask-stop").start()
     try:
         try:

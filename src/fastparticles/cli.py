@@ -8,6 +8,7 @@ and exits with status 2; a run that fails exits with status 1.
 """
 
 import argparse
+import contextlib
 import os
 import re
 import sys
@@ -347,29 +348,11 @@ def main(argv=None):
         parser.print_help()
         return 0
     shown, warnings.showwarning = warnings.showwarning, _show_warning
-    import signal, threading  # SIGTERM ends a run as Ctrl-C does (partial, lock removed)
-
-    def terminated(signum, frame):  # in the main process only: batch workers keep SIG_DFL
-        from .runner import request_stop
-
-        request_stop(128 + signum)  # in case the raise below is swallowed (numba compiling)
-        raise SystemExit(128 + signum)  # unwinds through the writers' cleanup: exit 143
     from . import runner
-    runner.STOP = None  # a stop asked of an earlier in-process call does not carry over
-    term = (signal.signal(signal.SIGTERM, terminated) if args.command == "run" and
-            threading.current_thread() is threading.main_thread() else None)
-    unraisable = sys.unraisablehook
-    if term is not None:
-        def quiet_stop(info):
-            # The SystemExit of ``terminated`` raised inside a ctypes callback
-            # (Numba compiling) cannot propagate; runner.STOP carries it to the
-            # next frame, so Python's "Exception ignored ... Traceback" report
-            # of it is noise to the user.
-            if not isinstance(info.exc_value, SystemExit):
-                unraisable(info)
-        sys.unraisablehook = quiet_stop
+    stops = runner.stop_on_signals() if args.command == "run" else contextlib.nullcontext()
     try:
-        return COMMANDS[args.command][2](args)
+        with stops:
+            return COMMANDS[args.command][2](args)
     except (SceneFileError, MissingExtra) as e:
         print(e, file=sys.stderr)
         return 2
@@ -387,11 +370,12 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except SystemExit as e:
+        if e.code == 130:  # Ctrl-C that arrived while Numba compiled (runner.STOP)
+            print("interrupted", file=sys.stderr)
+        raise
     finally:
         warnings.showwarning = shown
-        if term is not None:
-            signal.signal(signal.SIGTERM, term)
-            sys.unraisablehook = unraisable
 
 
 if __name__ == "__main__":

@@ -7,10 +7,13 @@ adaptive method lands on every record time.  The intervals depend only on
 the settings, never on whether a progress bar is shown.
 """
 
+import contextlib
 import dataclasses
 import math
 import re
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -110,11 +113,77 @@ STOP = None
 
 def request_stop(status):
     """Ask the run in progress to stop at its next recorded frame with exit
-    ``status``.  The CLI's SIGTERM handler raises SystemExit itself, but an
-    exception raised while Numba is compiling (inside a ctypes callback) is
-    swallowed there; this flag makes the run stop all the same."""
+    ``status``.  The CLI's signal handlers raise at once where they may, but
+    not while Numba is compiling (:func:`in_numba`): this flag makes the run
+    stop all the same."""
     global STOP
     STOP = status
+
+
+def in_numba(frame):
+    """Whether Numba or llvmlite code is on the stack below ``frame``.
+
+    A signal handler runs between two bytecodes of whatever Python code is
+    running, which includes Numba's compiler and llvmlite's ctypes callbacks
+    (LLVM hands each compiled object, and each object loaded from the cache,
+    to Python through them).  An exception raised there cannot propagate: it
+    is swallowed, and Numba is left without its compiled object (the run
+    failed with "no compiled object yet") or LLVM with a half-filled buffer.
+    So the CLI's signal handlers and the Dask batch's stop watcher raise only
+    outside that code; inside it they leave the stop to :data:`STOP`, which
+    ends the run at its next frame.
+    """
+    while frame is not None:
+        name = frame.f_globals.get("__name__") or ""
+        if name.split(".", 1)[0] in ("numba", "llvmlite"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """SIGTERM and Ctrl-C end a run cleanly: the writers remove their
+    partial and lock on the way out (exit 143 for SIGTERM, as ``timeout``
+    expects; 130 for Ctrl-C).  In the main thread only (batch workers keep
+    SIG_DFL); Ctrl-C only where SIGINT has Python's default handler (not
+    where the caller ignores or handles it).  The previous handlers come
+    back on exit."""
+    global STOP
+    STOP = None  # a stop asked of an earlier in-process call does not carry over
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminated(signum, frame):
+        request_stop(128 + signum)  # the run stops at its next frame ...
+        if not in_numba(frame):  # ... or now, where an exception can propagate
+            raise SystemExit(128 + signum)
+
+    def interrupted(signum, frame):
+        request_stop(130)
+        if not in_numba(frame):
+            raise KeyboardInterrupt
+
+    unraisable = sys.unraisablehook
+
+    def quiet_stop(info):
+        # A SystemExit raised inside some other library's ctypes callback
+        # cannot propagate; STOP carries it to the next frame, so Python's
+        # "Exception ignored ... Traceback" report of it is noise to the user.
+        if not isinstance(info.exc_value, SystemExit):
+            unraisable(info)
+    term = signal.signal(signal.SIGTERM, terminated)
+    intr = (signal.signal(signal.SIGINT, interrupted)
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler else None)
+    sys.unraisablehook = quiet_stop
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, term)
+        if intr is not None:
+            signal.signal(signal.SIGINT, intr)
+        sys.unraisablehook = unraisable
 
 
 def execute(scene, settings, writer=None, progress=False, desc="run"):

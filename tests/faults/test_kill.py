@@ -11,6 +11,12 @@ from faultkit import cli, kill, partials, scene, start, wait_for
 
 pytestmark = pytest.mark.faults
 
+
+def _sigint_default():
+    # A child started from a shell's background job inherits SIGINT ignored;
+    # the Ctrl-C case needs Python's default handler in the child.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
 FORMATS = [("npz", "r.npz"), ("hdf5", "r.h5"), ("vtk", "r.pvd")]
 
 
@@ -106,3 +112,78 @@ sys.exit(cli.main(["run", {str(tmp_path / "s.toml")!r}, "--out", {str(out)!r}]))
     assert r.returncode == 128 + signal.SIGTERM, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["s.toml"]  # no output, partial or lock
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_while_numba_compiles_stops_the_run_cleanly(tmp_path, signum, status):
+    # The signal arrives inside the ctypes callback through which LLVM hands
+    # a freshly compiled object to Numba (to be cached).  Raising there was
+    # swallowed and left Numba without the object: the run died with
+    # "RuntimeError: no compiled object yet" (exit 1 and a traceback; seen
+    # when a SIGTERM test ran under load).  Now the handler only asks for the
+    # stop, and the run ends at its first frame with the signal's exit
+    # status, leaving no output, partial or lock.
+    import subprocess
+    import sys
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "s.toml").write_text(scene(n=200, steps=100_000, every=10))
+    out = run / "r.npz"
+    code = tmp_path / "code"
+    code.mkdir()
+    (code / "child.py").write_text(f"""
+import os, signal, sys
+import numba
+from numba.core import codegen
+
+real_hook = codegen.JITCodeLibrary._object_compiled_hook.__func__
+fired = []
+def hook(cls, ll_module, buf):
+    if not fired and "inner" in ll_module.name:  # a cached library's object
+        fired.append(1)
+        os.kill(os.getpid(), {int(signum)})  # the handler runs before the next line
+    return real_hook(cls, ll_module, buf)
+codegen.JITCodeLibrary._object_compiled_hook = classmethod(hook)  # before Numba's codegen
+import fastparticles.runner as runner
+from fastparticles import cli
+
+@numba.njit(cache=True)
+def inner(v):  # compiled (and its object handed over) while fresh is typed
+    return v + 1.5
+
+@numba.njit(cache=True)
+def fresh(v):
+    return inner(v)
+
+real = runner.execute
+def execute(*a, **k):
+    assert fresh(2.0) == 3.5  # compiled here, inside the run command
+    assert fired, "the compile did not go through the object-compiled callback"
+    return real(*a, **k)
+runner.execute = execute
+sys.exit(cli.main(["run", {str(run / "s.toml")!r}, "--out", {str(out)!r}]))
+""")
+    r = subprocess.run([sys.executable, str(code / "child.py")], capture_output=True,
+                       text=True, timeout=300, preexec_fn=_sigint_default)
+    assert r.returncode == status, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
+    assert sorted(os.listdir(run)) == ["s.toml"]  # no output, partial or lock
+
+
+def test_in_numba_sees_numba_and_llvmlite_frames_below_the_handler():
+    import sys
+
+    from fastparticles import runner
+    seen = []
+
+    def handler():  # stands for a signal handler: it looks at the frame below it
+        seen.append(runner.in_numba(sys._getframe().f_back))
+    for module, inside in [("numba.core.codegen", True), ("llvmlite.binding.x", True),
+                           ("numbat", False), ("fastparticles.runner", False)]:
+        space = {"__name__": module, "handler": handler}
+        exec("def caller():\n    handler()\n", space)  # a function of that module
+        seen.clear()
+        space["caller"]()
+        assert seen == [inside], module
+    assert runner.in_numba(sys._getframe()) is False
+    assert runner.in_numba(None) is False
