@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from .forces import bind_stages
+from .kernels import adaptive_loop as kadapt
 from .kernels import cells as kcells
 from .kernels import collisions as kc
 from .kernels import forces as kf
@@ -353,6 +354,9 @@ class Plan:
         """
         if not (COMPILED and self.one_pass) or self.radius is not None or self.wrap is not None:
             return None
+        adaptive = spec[0] == kadapt.ADAPTIVE
+        if adaptive and self.planes is not None:
+            return None  # contact events (contact_cut) step from Python
         drift = spec[5]
         ty = self.dtype.type
         pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
@@ -364,6 +368,8 @@ class Plan:
         scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
                  pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
         par = kstep.copies(self.n, sp.count if sp is not None else 0)
+        if adaptive:
+            return kadapt.runner(spec, work, par, scene, xs, vs, f)
         reuse = not (self.velocity_dependent or self.planes is not None)
         return kstep.runner(spec, work, par, scene, xs, vs, f, ty(dt), ty(drift * dt), reuse)
 

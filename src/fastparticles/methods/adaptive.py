@@ -13,8 +13,9 @@ import numpy as np
 
 from ..errors import InstabilityError
 from ..guard import CHECK_EVERY, Guard
+from ..kernels import adaptive_loop as kadapt
 from ..kernels import rk as krk
-from .base import MAX_STEPS, Stages, flat
+from .base import COMPILED_WORK, MAX_STEPS, Stages, flat
 from .explicit import ExplicitRK
 from .registry import register
 
@@ -52,6 +53,38 @@ class _Run:
     def fail(self, msg):
         return InstabilityError(msg + self.system.explain(self.m, None),
                                 step=self.accepted, good_step=self.accepted, t=self.t)
+
+    def give_up(self, underflow, h, tries):
+        """The InstabilityError of a step that underflowed or of
+        ``MAX_REJECT`` rejections in a row, at the last accepted step."""
+        why = (f"step size {h:.3g} s underflowed" if underflow else
+               f"{tries} steps in a row were rejected (MAX_REJECT), the last of {h:.3g} s")
+        return self.fail(f"{self.m.name}: {why} at t = {self.t!r} s (rtol={self.rtol}, "
+                         f"atol={self.atol}); the state is left at the last accepted step (a "
+                         "non-finite or exploding derivative is the usual cause). ")
+
+    def compiled(self, run, h, guard, max_steps):
+        """Accepted steps in one compiled call (``kernels.adaptive_loop``)
+        up to ``t_end``, the guard's next check or ``max_steps``; returns the
+        next step.  The state, ``t`` and ``h`` as ``commit`` leaves them."""
+        c = max_steps - self.accepted
+        # Without checks, calls of about COMPILED_WORK particle-steps: Ctrl-C
+        # is seen between them.  The bits do not depend on the split.
+        c = (guard.chunk(c) if guard is not None else
+             min(c, max(1, COMPILED_WORK // max(self.system.n, 1))))
+        status, t, h, h_next, acc, rej, nfev, tries = run(self.t, self.t_end, h, self.rtol,
+                                                          self.atol, c)
+        self.accepted += acc
+        self.rejected += rej
+        self.nfev += nfev
+        self.t = self.state.t = t
+        if acc:
+            self.state.h = h_next
+        if guard is not None:
+            guard.after(acc)
+        if status != kadapt.DONE:
+            raise self.give_up(status == kadapt.UNDERFLOW, h, tries)
+        return h_next
 
     def restart(self):
         """``k0 = F(y0)`` afresh at the state (after a change to it)."""
@@ -92,13 +125,7 @@ class _Run:
             # not (h >= min_h): a NaN step is an underflow too (h < min_h
             # is False for NaN, and the loop would never end).
             if not h >= min_h or tries >= MAX_REJECT:
-                why = (f"step size {h:.3g} s underflowed" if not h >= min_h else
-                       f"{tries} steps in a row were rejected (MAX_REJECT), the last "
-                       f"of {h:.3g} s")
-                raise self.fail(f"{m.name}: {why} at t = {self.t!r} s (rtol={self.rtol}, "
-                                f"atol={self.atol}); the state is left at the last accepted "
-                                "step (a non-finite or exploding derivative is the usual "
-                                "cause). ")
+                raise self.give_up(not h >= min_h, h, tries)
             tries += 1
             err = self.stages(h)
             if err <= 1.0:
@@ -218,6 +245,25 @@ class AdaptiveRK(ExplicitRK):
         """The controller's exponent, ``-1 / (error_order + 1)``."""
         return -1 / (self.error_order + 1)
 
+    def estimator(self):
+        """``(norm, e5, e3)`` of the compiled loop: the error norm's code in
+        ``kernels.adaptive_loop`` and its float64 weights (S,)."""
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def compiled_spec(self, system, state):
+        """``(spec, work)`` of the compiled adaptive loop
+        (``kernels.adaptive_loop.runner``): the tableau, the estimator and
+        the controller's constants; the work arrays ``_Run`` uses."""
+        A, _, _ = self.tableau(system.dtype)
+        s = len(self.c)
+        w = Stages(system, state, self.name, s)
+        y1 = state.work(self.name + ".y1", w.y.shape)
+        est = state.work(self.name + ".est2", (2, min(w.y0f.shape[0], krk.BLOCK)), np.float64)
+        ctrl = np.array([self.SAFETY, self.FAC_MIN, self.FAC_MAX, self.exponent])
+        norm, e5, e3 = self.estimator()
+        return ((kadapt.ADAPTIVE, A, (norm, e5, e3, ctrl, MAX_REJECT), s, None,
+                 self.contact_drift), (w.y0, w.y, y1, w.k, est))
+
     def est_shape(self, m):
         """Shape of the float64 work array of the error norm, for blocks of
         ``m`` values."""
@@ -280,6 +326,9 @@ class AdaptiveRK(ExplicitRK):
         # scale (or a checkpoint's): start at that smallest step and let the
         # controller judge it.
         h = max(h, 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end)))
+        # The whole loop compiled where the system offers it (None: planes,
+        # a force field, tracers, plan.COMPILED off): the same bits.
+        compiled = system.compiled_chunk(self, state, t_end - t)
         while run.t < t_end:
             if run.accepted >= max_steps:
                 raise run.fail(
@@ -287,6 +336,9 @@ class AdaptiveRK(ExplicitRK):
                     f"reach t_end = {t_end!r} s; the state is left at the last accepted step, "
                     f"t = {run.t!r} s, step {h:.3g} s. Raise max_steps, or loosen "
                     f"rtol={rtol} / atol={atol}. ")
+            if compiled is not None:
+                h = run.compiled(compiled, h, guard, max_steps)
+                continue
             h = run.one_step(h)
             if guard is not None:
                 guard.after(1)
@@ -361,6 +413,9 @@ class DormandPrince(AdaptiveRK):
     def __init__(self):
         super().__init__()
         self._E = np.array(self.E, np.float64)
+
+    def estimator(self):
+        return (kadapt.NORM_RMS, self._E, self._E)
 
     def error_norm(self, y0, y1, k, h, rtol, atol, est):
         """Hairer's RMS norm of ``h sum (b5 - b4)_i k_i`` (``kernels.rk.error_norm``)."""

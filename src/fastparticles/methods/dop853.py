@@ -12,6 +12,7 @@ used: steps are cut to land on each target time.
 
 import numpy as np
 
+from ..kernels import adaptive_loop as kadapt
 from ..kernels import rk as krk
 from .adaptive import AdaptiveRK
 from .registry import register
@@ -134,6 +135,9 @@ class DOP853(AdaptiveRK):
 
     def est_shape(self, m):
         return (2, m)
+
+    def estimator(self):
+        return (kadapt.NORM_53, self._E5, self._E3)
 
     def error_norm(self, y0, y1, k, h, rtol, atol, est):
         """DOP853's norm of its 5th- and 3rd-order estimates (``kernels.rk.error_norm_53``)."""
