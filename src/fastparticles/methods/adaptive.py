@@ -59,7 +59,7 @@ class _Run:
         ``MAX_REJECT`` rejections in a row, at the last accepted step."""
         why = (f"step size {h:.3g} s underflowed" if underflow else
                f"{tries} steps in a row were rejected (MAX_REJECT), the last of {h:.3g} s")
-        return self.fail(f"{self.m.name}: {why} at t = {self.t!r} s (rtol={self.rtol}, "
+        return self.fail(f"{self.m.name}: {why} at t = {float(self.t)!r} s (rtol={self.rtol}, "
                          f"atol={self.atol}); the state is left at the last accepted step (a "
                          "non-finite or exploding derivative is the usual cause). ")
 
@@ -334,7 +334,7 @@ class AdaptiveRK(ExplicitRK):
                 raise run.fail(
                     f"{self.name}: {run.accepted} accepted steps (max_steps={max_steps}) did not "
                     f"reach t_end = {t_end!r} s; the state is left at the last accepted step, "
-                    f"t = {run.t!r} s, step {h:.3g} s. Raise max_steps, or loosen "
+                    f"t = {float(run.t)!r} s, step {h:.3g} s. Raise max_steps, or loosen "
                     f"rtol={rtol} / atol={atol}. ")
             if compiled is not None:
                 h = run.compiled(compiled, h, guard, max_steps)
