@@ -3,9 +3,11 @@
 rejected steps, derivative evaluations and bits of x, v, t and the step size
 as the Python-driven loop (``plan.COMPILED = False``), on a pinned cloth and
 a field-free drag projectile in both dtypes, at tolerances other than the
-defaults; the guard's checks, restores and messages, and the failures of the
-loop, unchanged; scenes with planes keep the Python loop."""
+defaults, and the same with planes (contact events); the guard's checks,
+restores and messages, and the failures of the loop, unchanged; scenes with a
+force field keep the Python loop."""
 
+import numba
 import numpy as np
 import pytest
 
@@ -49,7 +51,19 @@ def _projectile(dtype=np.float64):
     return s
 
 
-SCENES = {"cloth": _cloth, "projectile": _projectile}
+def _bouncing(dtype=np.float64):
+    """The projectile over a floor and a wall: contact events, bounces,
+    resting and sliding particles."""
+    s = _projectile(dtype)
+    s.add(fp.Plane(point=(0.0, 0.0, -1.5), normal=(0.0, 0.0, 1.0), restitution=0.6,
+                   friction=0.3))
+    s.add(fp.Plane(point=(2.0, 0.0, 0.0), normal=(-1.0, 0.0, 0.0), restitution=0.4,
+                   friction=0.1))
+    return s
+
+
+SCENES = {"cloth": _cloth, "projectile": _projectile, "bouncing": _bouncing,
+          "cloth_planes": lambda dtype=np.float64: _cloth(dtype, planes=True)}
 TOL = {"rk45": (3e-5, 2e-8), "dop853": (2e-8, 5e-11)}
 
 
@@ -88,7 +102,7 @@ def _same(a, b):
 @pytest.mark.parametrize("method", METHODS)
 def test_same_steps_and_bits_as_the_python_loop(monkeypatch, method, scene, dtype):
     build = lambda: SCENES[scene](dtype)  # noqa: E731
-    t_end = 0.06 if scene == "cloth" else 2.5
+    t_end = 0.06 if scene.startswith("cloth") else 2.5
     fast = _advance(build, method, True, monkeypatch, t_end=t_end)
     slow = _advance(build, method, False, monkeypatch, t_end=t_end)
     _same(fast, slow)
@@ -125,9 +139,13 @@ def test_run_lands_on_each_record_time(monkeypatch, method):
     assert a.t == b.t == 0.043
 
 
+def _push(x, v, t):
+    return (0.0, 0.0, 0.1)
+
+
 def test_no_python_step_where_compiled(monkeypatch):
-    """The compiled path runs no ``_Run.one_step``; with planes (contact
-    events) the Python loop runs."""
+    """The compiled path runs no ``_Run.one_step``, planes too; with a force
+    field the Python loop runs."""
     calls = []
     orig = madaptive._Run.one_step
 
@@ -139,8 +157,11 @@ def test_no_python_step_where_compiled(monkeypatch):
     monkeypatch.setattr(fplan, "COMPILED", True)
     s = _cloth()
     s.run(0.02, method="rk45", rtol=1e-5, atol=1e-8)
-    assert calls == [] and s.t == 0.02
     s = _cloth(planes=True)
+    s.run(0.02, method="dop853", rtol=1e-5, atol=1e-8)
+    assert calls == [] and s.t == 0.02
+    s = _cloth()
+    s.add(fp.ForceField(numba.njit(_push)))
     s.run(0.02, method="rk45", rtol=1e-5, atol=1e-8)
     assert len(calls) > 0
 

@@ -351,12 +351,12 @@ class Plan:
         ``UPDATE`` or ``VERLET``; ``drift`` [s] the contact drift);
         ``work`` its work arrays.  The runner ``run(steps, fresh)`` takes
         ``steps`` steps and returns Verlet's reuse flag (``fresh`` in).
+        An adaptive method's spec (``kernels.adaptive_loop.ADAPTIVE``) gets
+        that module's runner (``dt``: the call's span; planes are its
+        contact events, as :meth:`contacts` gives them).
         """
         if not (COMPILED and self.one_pass) or self.radius is not None or self.wrap is not None:
             return None
-        adaptive = spec[0] == kadapt.ADAPTIVE
-        if adaptive and self.planes is not None:
-            return None  # contact events (contact_cut) step from Python
         drift = spec[5]
         ty = self.dtype.type
         pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
@@ -368,8 +368,8 @@ class Plan:
         scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
                  pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
         par = kstep.copies(self.n, sp.count if sp is not None else 0)
-        if adaptive:
-            return kadapt.runner(spec, work, par, scene, xs, vs, f)
+        if spec[0] == kadapt.ADAPTIVE:  # planes: contact events (Plan.contacts)
+            return kadapt.runner(spec, work, par, scene, xs, vs, f, self.planes is not None)
         reuse = not (self.velocity_dependent or self.planes is not None)
         return kstep.runner(spec, work, par, scene, xs, vs, f, ty(dt), ty(drift * dt), reuse)
 

@@ -2,8 +2,8 @@
 Runge-Kutta pair (``rk45``, ``dop853``) up to the next stop in one call.
 
 For the scenes of ``kernels.stepping`` (the one-pass or staged spring
-derivative: gravity, drag, springs, pins; no planes, no force field, nothing
-that reads t), :func:`adaptive_chunk` runs what
+derivative: gravity, drag, springs, pins, point planes; no force field,
+nothing that reads t), :func:`adaptive_chunk` runs what
 ``methods.adaptive._Run.one_step`` does per step, with no Python per stage
 or per step: the stages (``stepping._combine`` and ``stepping._stage``, the
 kernels and arguments of ``system.rhs``), the method's error norm
@@ -13,19 +13,23 @@ safety err^exponent))``; the next step ``h min(fac_max, max(fac_min, safety
 err^exponent))``, no growth right after a rejection, and a step cut to land
 on ``t_end`` not shrinking the next), landing exactly on ``t_end``, and the
 same failure tests (the step underflowing ``16 eps max(|t|, |t_end|)``,
-``max_reject`` rejections in a row).  Same operations in the same order as
-the Python driver, so the same bits, step counts and errors.
+``max_reject`` rejections in a row).  With planes, their contact events as
+``_Run.attempt`` and ``commit`` take them: an accepted step retried cut to
+an event (``contacts.contact_cut``), the contacts applied after it
+(``contacts.contact_apply``), the pins and the derivative afresh, checked
+finite.  Same operations in the same order as the Python driver, so the same
+bits, step counts and errors.
 
 The loop stops at ``t_end`` or after ``max_acc`` accepted steps (the caller's
 guard check or ``max_steps``), or at a failure; ``xs, vs`` then hold the last
-accepted step.  Scenes with planes (contact events) step from Python.
+accepted step.
 """
 
 import numpy as np
 
 from .._jit import jit
 from . import rk as _krk
-from .stepping import _combine, _copy_rows, _stage
+from .stepping import _combine, _copy_rows, _pins, _stage
 
 #: The kind code of this loop in a method's compiled spec (``kernels.stepping``
 #: has 0..2).
@@ -40,6 +44,7 @@ NORM_53 = 1
 DONE = 0        # reached t_end, or max_acc accepted steps
 UNDERFLOW = 1   # the step fell below the smallest one t resolves (or is NaN)
 REJECTED = 2    # max_reject steps in a row were rejected
+NONFINITE = 3   # the derivative at an accepted state (after contacts) is not finite
 
 _EPS16 = 16 * np.finfo(np.float64).eps
 
@@ -66,8 +71,9 @@ def _attempt(par, scene, f, y0, y, y1, k, A, s, hh, h, norm, e5, e3, est, rtol, 
 
 
 @jit
-def _next_step(h, h_prop, last, err, failed, ctrl):
-    """``_Run.next_step`` without contact events."""
+def _next_step(h_base, h, h_prop, last, err, failed, ctrl):
+    """``_Run.next_step``: ``h_base`` is the step taken, or for a step cut
+    to a contact event the uncut accepted one."""
     safety, fac_min, fac_max, exponent = ctrl[0], ctrl[1], ctrl[2], ctrl[3]
     if err == 0:
         fac = fac_max
@@ -75,7 +81,7 @@ def _next_step(h, h_prop, last, err, failed, ctrl):
         fac = min(fac_max, max(fac_min, safety * err ** exponent))
     if failed:
         fac = min(1.0, fac)
-    h_next = h * fac
+    h_next = h_base * fac
     if last and h < h_prop:
         h_next = max(h_next, h_prop)  # a step cut to land says little
     return h_next
@@ -94,8 +100,82 @@ def _accept(y0, y1, k, s):
 
 
 @jit
+def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
+    """``_Run.commit`` with planes: ``y1`` into the state, the contacts
+    (``contacts.contact_apply``), then ``restart``: the pins, the state
+    packed into ``y0`` and its derivative into ``k[0]``.  Returns whether
+    that derivative is finite (``_check_derivative``'s test)."""
+    _copy_rows(y1[:3], xs, 0)
+    _copy_rows(y1[3:], vs, 0)
+    _krk.contact_apply(y0, xs, vs, scene[1], scene[5], h, rtol, atol, cbuf)
+    _pins(vs, scene)
+    _copy_rows(xs, y0, 0)
+    _copy_rows(vs, y0, 3)
+    _stage(par, y0, k, 0, scene, f)
+    k0 = k[0].reshape(-1)
+    for i in range(k0.shape[0]):
+        if not np.isfinite(k0[i]):
+            return False
+    return True
+
+
+@jit
+def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, lim, t, t_end,
+              h, rtol, atol, contacts):
+    """``_Run.attempt`` (with ``last`` and ``min_h`` of ``one_step``): steps
+    from ``t`` tried until one is accepted.  Returns ``(status, h, last,
+    err, failed, h_base, tries, rejected, nfev)``; ``lim``: (max_reject,
+    max_cuts)."""
+    fac_min, safety, exponent = ctrl[1], ctrl[0], ctrl[3]
+    last = t + 1.01 * h >= t_end  # no sliver step before t_end
+    if last:
+        h = t_end - t
+    min_h = _EPS16 * max(abs(t), abs(t_end))
+    failed = cut = False
+    tries = cuts = rej = nfev = 0
+    h_ok, err_ok, failed_ok = h, 0.0, False
+    err = 0.0
+    while True:
+        # not (h >= min_h): a NaN step is an underflow too.
+        if not h >= min_h:
+            return UNDERFLOW, h, last, err, failed, h, tries, rej, nfev
+        if tries >= lim[0]:
+            return REJECTED, h, last, err, failed, h, tries, rej, nfev
+        tries += 1
+        hbuf[0] = h
+        err = _attempt(par, scene, f, y0, y, y1, k, A, s, hbuf[0], h, norm, e5, e3, est,
+                       rtol, atol)
+        nfev += s - 1
+        if err <= 1.0:
+            if not contacts:
+                break
+            # A contact inside the step: retried cut to it (at most max_cuts
+            # times, never below min_h), as _Run.attempt.
+            h_cut = _krk.contact_cut(y0, y1, k[0, 3:], k[s - 1, 3:], scene[1], scene[5], h,
+                                     rtol, atol)
+            if not h_cut < h or h <= min_h or cuts >= lim[1]:
+                break
+            if not cut:
+                h_ok, err_ok, failed_ok = h, err, failed
+            cut = True
+            cuts += 1
+            rej += 1
+            h = max(h_cut, min_h)
+            last = False
+            continue
+        rej += 1
+        failed = True
+        fac = safety * err ** exponent if np.isfinite(err) else fac_min
+        h = h * max(fac_min, min(1.0, fac))
+        last = False
+    if cut:
+        return DONE, h, last, err_ok, failed_ok, h_ok, tries, rej, nfev
+    return DONE, h, last, err, failed, h, tries, rej, nfev
+
+
+@jit
 def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl,
-                   max_reject, t, t_end, h, rtol, atol, max_acc):
+                   lim, contacts, cbuf, t, t_end, h, rtol, atol, max_acc):
     """Accepted steps from ``t`` [s] (``y0``, ``k[0]``: the state and its
     derivative there) towards ``t_end``, proposing ``h`` [s] first.
 
@@ -104,74 +184,61 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
     dtype; ``s`` the stages; ``hbuf`` (1,) in the dtype (the step in the
     dtype, as ``system.dtype.type(h)``); e5, e3 (S,) float64 the error
     weights (e3 unused by ``NORM_RMS``); est (2, B) float64; ``ctrl`` float64
-    ``(safety, fac_min, fac_max, exponent)``.
+    ``(safety, fac_min, fac_max, exponent)``; ``lim`` ``(max_reject,
+    max_cuts)``; ``contacts``: the scene's planes are contact events (then
+    ``cbuf`` (8,) in the dtype is ``contact_apply``'s work array).
 
     Returns ``(status, t, h, h_next, accepted, rejected, nfev, tries)``:
     the time of the last accepted step, the step in play (at a failure, the
     one that failed), the proposal after the last accepted step, the counts
     of this call and the tries of the last step.
     """
-    fac_min, safety, exponent = ctrl[1], ctrl[0], ctrl[3]
-    acc = 0
-    rej = 0
-    nfev = 0
-    tries = 0
+    acc = rej = nfev = tries = 0
     h_next = h
     status = DONE
     while t < t_end and acc < max_acc:
         h_prop = h
-        last = t + 1.01 * h >= t_end  # no sliver step before t_end
-        if last:
-            h = t_end - t
-        min_h = _EPS16 * max(abs(t), abs(t_end))
-        failed = False
-        tries = 0
-        while True:
-            # not (h >= min_h): a NaN step is an underflow too.
-            if not h >= min_h:
-                status = UNDERFLOW
-                break
-            if tries >= max_reject:
-                status = REJECTED
-                break
-            tries += 1
-            hbuf[0] = h
-            err = _attempt(par, scene, f, y0, y, y1, k, A, s, hbuf[0], h, norm, e5, e3, est,
-                           rtol, atol)
-            nfev += s - 1
-            if err <= 1.0:
-                break
-            rej += 1
-            failed = True
-            fac = safety * err ** exponent if np.isfinite(err) else fac_min
-            h = h * max(fac_min, min(1.0, fac))
-            last = False
+        status, h, last, err, failed, h_base, tries, r, n = _try_step(
+            par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, lim, t, t_end,
+            h, rtol, atol, contacts)
+        rej += r
+        nfev += n
         if status != DONE:
             break
         acc += 1
         t = t_end if last else t + h
-        h_next = _next_step(h, h_prop, last, err, failed, ctrl)
-        # Accept y1 (commit without contacts): the next step starts there
-        # with the last stage as its first (first same as last).
-        _accept(y0, y1, k, s)
+        h_next = _next_step(h_base, h, h_prop, last, err, failed, ctrl)
+        if contacts:
+            nfev += 1
+            if not _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
+                status = NONFINITE
+                break
+        else:
+            # The next step starts at y1 with the last stage as its first
+            # (first same as last).
+            _accept(y0, y1, k, s)
         h = h_next
-    _copy_rows(y0[:3], xs, 0)
-    _copy_rows(y0[3:], vs, 0)
+    if not contacts:
+        _copy_rows(y0[:3], xs, 0)
+        _copy_rows(y0[3:], vs, 0)
     return status, t, h, h_next, acc, rej, nfev, tries
 
 
-def runner(spec, work, par, scene, xs, vs, f):
+def runner(spec, work, par, scene, xs, vs, f, contacts):
     """``run(t, t_end, h, rtol, atol, max_acc) -> adaptive_chunk's tuple`` on
     these arrays (``Plan.compiled_chunk`` builds it once per call of the
     method's driver).  ``spec``: ``(ADAPTIVE, A, (norm, e5, e3, ctrl,
-    max_reject), s, None, drift)``; ``work``: ``(y0, y, y1, k, est)``."""
+    max_reject, max_cuts), s, None, drift)``; ``work``: ``(y0, y, y1, k,
+    est)``; ``contacts``: the scene's planes are contact events."""
     _, A, est_spec, s, _, _ = spec
-    norm, e5, e3, ctrl, max_reject = est_spec
+    norm, e5, e3, ctrl, max_reject, max_cuts = est_spec
     y0, y, y1, k, est = work
     hbuf = np.zeros(1, y0.dtype)
+    cbuf = np.zeros(8, y0.dtype)
+    lim = (int(max_reject), int(max_cuts))
 
     def run(t, t_end, h, rtol, atol, max_acc):
         return adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3,
-                              est, ctrl, max_reject, float(t), float(t_end), float(h),
-                              float(rtol), float(atol), int(max_acc))
+                              est, ctrl, lim, bool(contacts), cbuf, float(t), float(t_end),
+                              float(h), float(rtol), float(atol), int(max_acc))
     return run

@@ -80,6 +80,8 @@ class _Run:
         self.t = self.state.t = t
         if acc:
             self.state.h = h_next
+        if status == kadapt.NONFINITE:  # after a contact: restart's check raises
+            self.m._check_derivative(self.system, self.w, self.t, self.accepted)
         if guard is not None:
             guard.after(acc)
         if status != kadapt.DONE:
@@ -228,6 +230,12 @@ class AdaptiveRK(ExplicitRK):
     Every call ends: non-finite derivatives, vanishing steps, ``MAX_REJECT``
     rejections in a row and ``max_steps`` accepted steps raise
     :class:`InstabilityError` with the state at the last accepted step.
+
+    Where the system offers it (``system.compiled_chunk``: the one-pass
+    spring scenes of ``kernels.stepping``, planes too), the steps between
+    two guard checks run as one compiled call (``kernels.adaptive_loop``,
+    from :meth:`compiled_spec` and :meth:`estimator`), with the same steps
+    and bits as this Python loop.
     """
 
     adaptive = True
@@ -261,7 +269,7 @@ class AdaptiveRK(ExplicitRK):
         est = state.work(self.name + ".est2", (2, min(w.y0f.shape[0], krk.BLOCK)), np.float64)
         ctrl = np.array([self.SAFETY, self.FAC_MIN, self.FAC_MAX, self.exponent])
         norm, e5, e3 = self.estimator()
-        return ((kadapt.ADAPTIVE, A, (norm, e5, e3, ctrl, MAX_REJECT), s, None,
+        return ((kadapt.ADAPTIVE, A, (norm, e5, e3, ctrl, MAX_REJECT, self.MAX_CUTS), s, None,
                  self.contact_drift), (w.y0, w.y, y1, w.k, est))
 
     def est_shape(self, m):
