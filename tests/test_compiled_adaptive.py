@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles import builders
+from fastparticles import _jit, builders
 from fastparticles import guard as fguard
 from fastparticles import methods
 from fastparticles import plan as fplan
+from fastparticles.kernels import adaptive_loop as kadapt
 from fastparticles.methods import adaptive as madaptive
 from fastparticles.scene import state_of
 
@@ -23,8 +24,8 @@ METHODS = ["rk45", "dop853"]
 DTYPES = [np.float64, np.float32]
 
 
-def _cloth(dtype=np.float64, planes=False):
-    x, structural, shear, corners = builders.cloth((7, 6), spacing=0.025, origin=(0.1, 0.2, 0.31))
+def _cloth(dtype=np.float64, planes=False, shape=(7, 6)):
+    x, structural, shear, corners = builders.cloth(shape, spacing=0.025, origin=(0.1, 0.2, 0.31))
     s = fp.Scene(dtype=dtype)
     s.add_particles(x, mass=0.015)
     s.add(fp.Springs(structural, ks=140.0, kd=0.03))
@@ -221,3 +222,36 @@ def test_non_finite_start_caught(monkeypatch):
     with pytest.raises(fp.InstabilityError, match="non-finite"):
         s.run(0.01, method="dop853", rtol=1e-6, atol=1e-9)
     assert s.t == 0.0 and np.isnan(s.v[4, 1])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("method", METHODS)
+def test_staged_size_and_thread_copies(monkeypatch, method, dtype):
+    """A cloth of ``STAGED_SPRINGS`` size with planes (the staged
+    derivative), the serial and the parallel copies forced in turn."""
+    def build():
+        return _cloth(dtype, planes=True, shape=(40, 26))
+    assert fplan.STAGED_SPRINGS[0] <= 40 * 26 < fplan.STAGED_SPRINGS[1]
+    plain = _advance(build, method, False, monkeypatch, t_end=0.015, check_every=4)
+    for copy in ("serial", "parallel"):
+        monkeypatch.setattr(_jit, "FORCE", copy)
+        _same(_advance(build, method, True, monkeypatch, t_end=0.015, check_every=4), plain)
+
+
+def test_no_checks_calls_of_compiled_work(monkeypatch):
+    """``check_every=0``: calls of about ``COMPILED_WORK`` particle-steps
+    (here 250 // 40 = 6 accepted steps), still the same bits."""
+    monkeypatch.setattr(fp.methods.base, "COMPILED_WORK", 250)
+    calls = []
+    kernel = kadapt.adaptive_chunk
+
+    def counted(*args):
+        got = kernel(*args)
+        calls.append((args[-1], got[4]))
+        return got
+    monkeypatch.setattr(kadapt, "adaptive_chunk", counted)
+    a = _advance(_bouncing, "rk45", True, monkeypatch, t_end=1.5, check_every=0)
+    assert len(calls) > 3 and all(c == 6 for c, _ in calls)
+    # Full calls but the last of each of the two advance_to calls.
+    assert sum(done == 6 for _, done in calls) >= len(calls) - 2
+    _same(a, _advance(_bouncing, "rk45", False, monkeypatch, t_end=1.5, check_every=0))

@@ -15,7 +15,8 @@ from ..errors import InstabilityError
 from ..guard import CHECK_EVERY, Guard
 from ..kernels import adaptive_loop as kadapt
 from ..kernels import rk as krk
-from .base import COMPILED_WORK, MAX_STEPS, Stages, flat
+from . import base
+from .base import MAX_STEPS, Stages, flat
 from .explicit import ExplicitRK
 from .registry import register
 
@@ -71,7 +72,7 @@ class _Run:
         # Without checks, calls of about COMPILED_WORK particle-steps: Ctrl-C
         # is seen between them.  The bits do not depend on the split.
         c = (guard.chunk(c) if guard is not None else
-             min(c, max(1, COMPILED_WORK // max(self.system.n, 1))))
+             min(c, max(1, base.COMPILED_WORK // max(self.system.n, 1))))
         status, t, h, h_next, acc, rej, nfev, tries = run(self.t, self.t_end, h, self.rtol,
                                                           self.atol, c)
         self.accepted += acc
