@@ -99,9 +99,10 @@ class ParticleSystem:
         self.plan.fused_update(state.xs, state.vs, a, dt, symplectic)
 
     def compiled_chunk(self, method, state, dt):
-        """A runner of whole chunks of ``method``'s fixed steps in one
-        compiled call (``Plan.compiled_chunk``), or None (steps from Python,
-        also for a subclass that overrides a step hook: the loop would skip it)."""
+        """A runner of whole chunks of ``method``'s fixed steps (or of an
+        adaptive method's steps, ``dt`` its span) in one compiled call
+        (``Plan.compiled_chunk``), or None (steps from Python, also for a
+        subclass that overrides a step hook: the loop would skip it)."""
         if any(getattr(type(self), k) is not getattr(ParticleSystem, k) for k in _HOOKS):
             return None
         got = method.compiled_spec(self, state)
