@@ -335,8 +335,8 @@ class AdaptiveRK(ExplicitRK):
         # scale (or a checkpoint's): start at that smallest step and let the
         # controller judge it.
         h = max(h, 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end)))
-        # The whole loop compiled where the system offers it (None: planes,
-        # a force field, tracers, plan.COMPILED off): the same bits.
+        # The whole loop compiled where the system offers it (None: a force
+        # field, pair forces, spheres, tracers, plan.COMPILED off): same bits.
         compiled = system.compiled_chunk(self, state, t_end - t)
         while run.t < t_end:
             if run.accepted >= max_steps:
