@@ -10,6 +10,7 @@ force field keep the Python loop."""
 import numba
 import numpy as np
 import pytest
+from tiers import F32_SLOW
 
 import fastparticles as fp
 from fastparticles import _jit, builders
@@ -17,11 +18,11 @@ from fastparticles import guard as fguard
 from fastparticles import methods
 from fastparticles import plan as fplan
 from fastparticles.kernels import adaptive_loop as kadapt
-from fastparticles.methods import adaptive as madaptive
+from fastparticles.methods.adaptive_run import AdaptiveRun
 from fastparticles.scene import state_of
 
 METHODS = ["rk45", "dop853"]
-DTYPES = [np.float64, np.float32]
+DTYPES = [np.float64, F32_SLOW]  # float32 copies: slow tier (tests/tiers.py)
 
 
 def _cloth(dtype=np.float64, planes=False, shape=(7, 6)):
@@ -124,11 +125,12 @@ def test_bits_do_not_depend_on_the_guard_chunks(monkeypatch, check_every):
     _same(_advance(_cloth, "dop853", True, monkeypatch, check_every=check_every), ref)
 
 
+@pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("method", METHODS)
-def test_run_lands_on_each_record_time(monkeypatch, method):
+def test_run_lands_on_each_record_time(monkeypatch, method, dtype):
     def run(compiled):
         monkeypatch.setattr(fplan, "COMPILED", compiled)
-        s = _cloth(np.float32)
+        s = _cloth(dtype)
         tr = s.run(0.043, dt=1e-3, method=method, record_every=6, rtol=1e-4, atol=3e-7,
                    check_every=4)
         return s, tr
@@ -145,16 +147,16 @@ def _push(x, v, t):
 
 
 def test_no_python_step_where_compiled(monkeypatch):
-    """The compiled path runs no ``_Run.one_step``, planes too; with a force
+    """The compiled path runs no ``AdaptiveRun.one_step``, planes too; with a force
     field the Python loop runs."""
     calls = []
-    orig = madaptive._Run.one_step
+    orig = AdaptiveRun.one_step
 
     def counted(self, h):
         calls.append(h)
         return orig(self, h)
 
-    monkeypatch.setattr(madaptive._Run, "one_step", counted)
+    monkeypatch.setattr(AdaptiveRun, "one_step", counted)
     monkeypatch.setattr(fplan, "COMPILED", True)
     s = _cloth()
     s.run(0.02, method="rk45", rtol=1e-5, atol=1e-8)

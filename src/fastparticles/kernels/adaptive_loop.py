@@ -4,7 +4,7 @@ Runge-Kutta pair (``rk45``, ``dop853``) up to the next stop in one call.
 For the scenes of ``kernels.stepping`` (the one-pass or staged spring
 derivative: gravity, drag, springs, pins, point planes; no force field,
 nothing that reads t), :func:`adaptive_chunk` runs what
-``methods.adaptive._Run.one_step`` does per step, with no Python per stage
+``methods.adaptive_run.AdaptiveRun.one_step`` does per step, with no Python per stage
 or per step: the stages (``stepping._combine`` and ``stepping._stage``, the
 kernels and arguments of ``system.rhs``), the method's error norm
 (``rk.error_norm`` or DOP853's ``rk.error_norm_53``), the controller (accept
@@ -14,7 +14,7 @@ err^exponent))``, no growth right after a rejection, and a step cut to land
 on ``t_end`` not shrinking the next), landing exactly on ``t_end``, and the
 same failure tests (the step underflowing ``16 eps max(|t|, |t_end|)``,
 ``max_reject`` rejections in a row).  With planes, their contact events as
-``_Run.attempt`` and ``commit`` take them: an accepted step retried cut to
+``AdaptiveRun.attempt`` and ``commit`` take them: an accepted step retried cut to
 an event (``contacts.contact_cut``), the contacts applied after it
 (``contacts.contact_apply``), the pins and the derivative afresh, checked
 finite.  Same operations in the same order as the Python driver, so the same
@@ -52,7 +52,7 @@ _EPS16 = 16 * np.finfo(np.float64).eps
 @jit
 def _attempt(par, scene, f, y0, y, y1, k, A, s, hh, h, norm, e5, e3, est, rtol, atol):
     """Stages 2..s of a step of ``h`` from ``y0`` (the last one at ``y1``,
-    the step's end) and its error norm, as ``_Run.stages``."""
+    the step's end) and its error norm, as ``AdaptiveRun.stages``."""
     y0f = y0.reshape(-1)
     yf = y.reshape(-1)
     y1f = y1.reshape(-1)
@@ -72,7 +72,7 @@ def _attempt(par, scene, f, y0, y, y1, k, A, s, hh, h, norm, e5, e3, est, rtol, 
 
 @jit
 def _next_step(h_base, h, h_prop, last, err, failed, ctrl):
-    """``_Run.next_step``: ``h_base`` is the step taken, or for a step cut
+    """``AdaptiveRun.next_step``: ``h_base`` is the step taken, or for a step cut
     to a contact event the uncut accepted one."""
     safety, fac_min, fac_max, exponent = ctrl[0], ctrl[1], ctrl[2], ctrl[3]
     if err == 0:
@@ -101,7 +101,7 @@ def _accept(y0, y1, k, s):
 
 @jit
 def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
-    """``_Run.commit`` with planes: ``y1`` into the state, the contacts
+    """``AdaptiveRun.commit`` with planes: ``y1`` into the state, the contacts
     (``contacts.contact_apply``), then ``restart``: the pins, the state
     packed into ``y0`` and its derivative into ``k[0]``.  Returns whether
     that derivative is finite (``_check_derivative``'s test)."""
@@ -122,7 +122,7 @@ def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
 @jit
 def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, lim, t, t_end,
               h, rtol, atol, contacts):
-    """``_Run.attempt`` (with ``last`` and ``min_h`` of ``one_step``): steps
+    """``AdaptiveRun.attempt`` (with ``last`` and ``min_h`` of ``one_step``): steps
     from ``t`` tried until one is accepted.  Returns ``(status, h, last,
     err, failed, h_base, tries, rejected, nfev)``; ``lim``: (max_reject,
     max_cuts)."""
@@ -150,7 +150,7 @@ def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, 
             if not contacts:
                 break
             # A contact inside the step: retried cut to it (at most max_cuts
-            # times, never below min_h), as _Run.attempt.
+            # times, never below min_h), as AdaptiveRun.attempt.
             h_cut = _krk.contact_cut(y0, y1, k[0, 3:], k[s - 1, 3:], scene[1], scene[5], h,
                                      rtol, atol)
             if not h_cut < h or h <= min_h or cuts >= lim[1]:
