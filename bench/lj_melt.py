@@ -66,33 +66,32 @@ def run(cells=20, steps=100, threads=None, state=None):
 
 
 
-def profile(cells=20, repeats=5, threads=None):
-    """Milliseconds (best wall and CPU time of ``repeats``) of the pair stage's parts on the melt's first state:
-    the list build (count + fill, and one pass), one LJ force kernel, the gather/scatter and the rebuild
-    test (the stage as the Scene binds it)."""
+def profile(cells=20, repeats=5, threads=None, warm=40):
+    """Milliseconds (best wall and CPU time of ``repeats``) of the parts of
+    a step, on the melt after ``warm`` steps (particles have left the cells
+    they were sorted under, as in a timed run): the list build as the stage
+    runs it (one pass; and count + fill), the LJ kernel, the gathers and
+    the scatter, the two displacement tests, and a whole step (the mean over
+    20 steps, with their share of builds); ``rest_ms`` is what the parts
+    do not explain."""
     from fastparticles.kernels import cells as kc
-    from fastparticles.kernels import neighbors as kn
     if threads is not None:
         fp.set_threads(threads)
     s = melt_scene(cells)
-    _ = s.f  # bind, sort, build, compile
+    s.step(DT, warm, method="verlet")
     st = s.plan().forces[0]
     xs = np.ascontiguousarray(s.x.T)
     f = np.zeros_like(xs)
-    rc2, eps, sig = st.lj[0][:3]
+    row_max = st.row_max
 
-    cap = int(1.15 * st.row_max) + 8  # as the stage guesses it from the second build on
+    def rebuild(cap):
+        def fn():  # the stage's rebuild at this state (gather, tests, build)
+            st.nl, st.row_max = None, (row_max if cap else None)
+            st.neighbors(xs)
+        return fn
 
-    def build():  # count + fill, as the first build
-        kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L)
-
-    def build_one_pass():
-        kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L, cap)
-
-    blocks = (fp.get_threads() if st._lj_blocks else 1,) if st._lj_half else ()
-
-    def force():  # the half-list kernel takes the block count
-        st._lj(st.xc, st.nl.ptr, st.nl.nbr, st.L, st.inv_L, rc2, eps, sig, *blocks, st.fc)
+    def force():
+        st.lj_into(st.fc)
 
     def copies():
         st._gather(xs, st.order, st.xc)
@@ -100,12 +99,12 @@ def profile(cells=20, repeats=5, threads=None):
         st._scatter(st.fc, st.rank, f)
 
     def check():
+        kc.moved_beyond(xs, st.x_at_sort, st.L, st.inv_L, 0.5 * st.cell)
         kc.moved_beyond(st.xc, st.nl.xs_at_build, st.L, st.inv_L, 0.5 * st.skin)
 
-    out = {"atoms": xs.shape[1], "pairs_per_atom": st.nl.nbr.shape[0] / xs.shape[1],
-           "threads": fp.get_threads()}
-    for name, fn in (("build", build), ("build_one_pass", build_one_pass), ("force", force),
-                     ("copies", copies), ("check", check)):
+    out = {"atoms": xs.shape[1], "threads": fp.get_threads(), "half_list": st.nl.half}
+    for name, fn in (("build", rebuild(True)), ("build_count_fill", rebuild(False)),
+                     ("force", force), ("copies", copies), ("check", check)):
         fn()
         ts, cs = [], []
         for _ in range(repeats):
@@ -117,6 +116,19 @@ def profile(cells=20, repeats=5, threads=None):
         # is shared, the fastest repeat is the least disturbed
         out[name + "_ms"] = 1e3 * min(ts)
         out[name + "_cpu_ms"] = 1e3 * min(cs)
+    out["pairs_per_atom"] = st.nl.nbr.shape[0] / xs.shape[1]
+    best = None
+    for _ in range(repeats):
+        b0 = st.builds
+        t0, c0 = time.perf_counter(), time.process_time()
+        s.step(DT, 20, method="verlet")
+        w, c = (time.perf_counter() - t0) / 20, (time.process_time() - c0) / 20
+        if best is None or w < best[0]:
+            best = (w, c, (st.builds - b0) / 20)
+    out["step_ms"], out["step_cpu_ms"], out["builds_per_step"] = 1e3 * best[0], 1e3 * best[1], best[2]
+    for t in ("", "_cpu"):
+        out[f"rest{t}_ms"] = (out[f"step{t}_ms"] - out[f"force{t}_ms"] - out[f"copies{t}_ms"]
+                              - out[f"check{t}_ms"] - best[2] * out[f"build{t}_ms"])
     return out
 
 

@@ -87,8 +87,21 @@ def _fill_cell(si, xi, yi, zi, x_, y_, z_, a, b, order, Lx, Ly, Lz, ix, iy, iz, 
 
 
 @jit
+def _axis_gaps(t, n, per, size, a0, b0, a1, b1, a2, b2, G, o):
+    # G[o + k] = the squared distance [m^2] from t to the k-th cell of the
+    # three ranges (in their order): computed once per particle, so the
+    # stencil loops below only look them up.
+    k = o
+    for r in range(3):
+        for q in range(_pick(r, a0, a1, a2), _pick(r, b0, b1, b2)):
+            g = _gap(t, q, n, per) * size
+            G[k] = g * g
+            k += 1
+
+
+@jit
 def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2, out,
-          base, limit):
+          base, limit, G):
     # Visit the cells within ``reach`` cells per axis of the particle in
     # slot si (z, y, x ascending) and test each particle in them; count
     # (``limit < 0``), or write the ``limit`` hits (pass 1's count) to
@@ -96,7 +109,8 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
     # so they agree exactly on which pairs are in.  Positions are read from
     # the cell-ordered copy ``xc`` (slot s holds particle order[s]): a
     # cell's particles are contiguous there, and the same values give the
-    # same distances as the caller's array.
+    # same distances as the caller's array.  ``G``: scratch of
+    # ``3 * (2 * max(reach) + 1)`` (the cells' squared gaps per axis).
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     px, py, pz = periodic[0], periodic[1], periodic[2]
     xi = xc[0, si]
@@ -105,9 +119,13 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
     tx, xa0, xb0, xa1, xb1, xa2, xb2 = _axis_ranges(xi, origin[0], inv_size[0], nx, px, reach[0])
     ty, ya0, yb0, ya1, yb1, ya2, yb2 = _axis_ranges(yi, origin[1], inv_size[1], ny, py, reach[1])
     tz, za0, zb0, za1, zb1, za2, zb2 = _axis_ranges(zi, origin[2], inv_size[2], nz, pz, reach[2])
-    sx = 1.0 / inv_size[0] if nx > 1 else 0.0
-    sy = 1.0 / inv_size[1] if ny > 1 else 0.0
-    sz = 1.0 / inv_size[2] if nz > 1 else 0.0
+    W = G.shape[0] // 3
+    _axis_gaps(tx, nx, px, 1.0 / inv_size[0] if nx > 1 else 0.0, xa0, xb0, xa1, xb1, xa2, xb2,
+               G, 0)
+    _axis_gaps(ty, ny, py, 1.0 / inv_size[1] if ny > 1 else 0.0, ya0, yb0, ya1, yb1, ya2, yb2,
+               G, W)
+    _axis_gaps(tz, nz, pz, 1.0 / inv_size[2] if nz > 1 else 0.0, za0, zb0, za1, zb1, za2, zb2,
+               G, 2 * W)
     # A cell whose nearest point is beyond the list's range is skipped (the
     # corner and edge cells, often): the margin keeps a cell that rounding
     # could put a listed pair in.
@@ -118,16 +136,18 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
     z_ = xc[2]
     write = limit >= 0
     k = 0
+    kz = 2 * W
     for rz in range(3):
         for qz in range(_pick(rz, za0, za1, za2), _pick(rz, zb0, zb1, zb2)):
-            g = _gap(tz, qz, nz, pz) * sz
-            gz = g * g
+            gz = G[kz]
+            kz += 1
             if gz > far:
                 continue
+            ky = W
             for ry in range(3):
                 for qy in range(_pick(ry, ya0, ya1, ya2), _pick(ry, yb0, yb1, yb2)):
-                    g = _gap(ty, qy, ny, py) * sy
-                    gzy = gz + g * g
+                    gzy = gz + G[ky]
+                    ky += 1
                     if gzy > far:
                         continue
                     by = (qz * ny + qy) * nx
@@ -135,13 +155,19 @@ def _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv
                     # their particles: one run per range, trimmed at both
                     # ends to the cells within reach (the gap grows away
                     # from the particle, so those form one sub-range).
+                    kx = 0
                     for rx in range(3):
                         qa = _pick(rx, xa0, xa1, xa2)
                         qb = _pick(rx, xb0, xb1, xb2)
-                        while qa < qb and gzy + (_gap(tx, qa, nx, px) * sx) ** 2 > far:
+                        ka = kx
+                        kx += qb - qa
+                        while qa < qb and gzy + G[ka] > far:
                             qa += 1
-                        while qa < qb and gzy + (_gap(tx, qb - 1, nx, px) * sx) ** 2 > far:
+                            ka += 1
+                        kb = ka + (qb - qa) - 1
+                        while qa < qb and gzy + G[kb] > far:
                             qb -= 1
+                            kb -= 1
                         if qa == qb:
                             continue
                         a = start[by + qa]
@@ -177,6 +203,16 @@ def _sort_row(nbr, a, b):
         nbr[m + 1] = v
 
 
+#: Particles per parallel iteration of the search passes: each iteration
+#: allocates ``_scan``'s scratch once.
+CHUNK = 64
+
+
+@jit
+def _gap_scratch(reach):
+    return np.empty(3 * (2 * max(reach[0], max(reach[1], reach[2])) + 1))
+
+
 @twin
 def neighbor_count(xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2,
                    cnt):
@@ -185,12 +221,15 @@ def neighbor_count(xc, origin, inv_size, order, start, ncell, periodic, reach, L
     Parameters are those of :func:`neighbor_fill`, less ``ptr`` and ``nbr``.
     """
     empty = np.zeros(0, np.int32)
+    n = xc.shape[1]
     # Particles taken cell by cell: neighbouring iterations read the same
-    # cells.  Each iteration writes only its own particle's count (order is
+    # cells.  Each iteration writes only its own particles' counts (order is
     # a permutation).
-    for si in prange(xc.shape[1]):
-        cnt[order[si]] = _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach,
-                               L, inv_L, rl2, empty, 0, -1)
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        G = _gap_scratch(reach)
+        for si in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            cnt[order[si]] = _scan(si, xc, origin, inv_size, order, start, ncell, periodic,
+                                   reach, L, inv_L, rl2, empty, 0, -1, G)
 
 
 @twin
@@ -223,14 +262,16 @@ def neighbor_fill(xc, origin, inv_size, order, start, ncell, periodic, reach, L,
     nbr : ndarray of int32, shape (ptr[N],)
         Out: neighbours of i in ``nbr[ptr[i]:ptr[i + 1]]``, ascending.
     """
-    for si in prange(xc.shape[1]):
-        i = order[si]
-        a = ptr[i]
-        b = ptr[i + 1]
-        _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2, nbr,
-              a, b - a)
-        _sort_row(nbr, a, b)
-
+    n = xc.shape[1]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        G = _gap_scratch(reach)
+        for si in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            i = order[si]
+            a = ptr[i]
+            b = ptr[i + 1]
+            _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L, rl2,
+                  nbr, a, b - a, G)
+            _sort_row(nbr, a, b)
 
 
 @twin
@@ -240,10 +281,13 @@ def neighbor_fill_capped(xc, origin, inv_size, order, start, ncell, periodic, re
     ``cap`` entries) and its true length into ``cnt[i]``; the caller checks
     ``cnt.max() <= cap`` and compacts (:func:`compact_rows`).  Parameters
     as :func:`neighbor_fill`."""
-    for si in prange(xc.shape[1]):
-        i = order[si]
-        cnt[i] = _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L, inv_L,
-                       rl2, buf, i * cap, cap)
+    n = xc.shape[1]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        G = _gap_scratch(reach)
+        for si in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            i = order[si]
+            cnt[i] = _scan(si, xc, origin, inv_size, order, start, ncell, periodic, reach, L,
+                           inv_L, rl2, buf, i * cap, cap, G)
 
 
 @twin
