@@ -133,8 +133,14 @@ class PairStage(Stage):
         # float32 sums in float64 registers, which the half list's stores
         # into f would round, so it keeps the full list
         self._lj_half = half = dt == np.float64
-        self._lj = (kp.lj_forces_half if half else kp.lj_forces).pick(n)
-        self._lj_blocks = half and self._lj is kp.lj_forces_half.parallel
+        # LJ alone (float64): a half list, each pair once in the row of its
+        # lower slot (half the search, half the memory); contact and user
+        # pair kernels read full rows, so scenes with them keep the full list
+        self._half_list = half and not (contacts or users)
+        lj_kernel = (kp.lj_forces_halflist if self._half_list else
+                     kp.lj_forces_half if half else kp.lj_forces)
+        self._lj = lj_kernel.pick(n)
+        self._lj_blocks = half and self._lj is lj_kernel.parallel
         self._contact = kp.contact_forces.pick(n)
         self._user = kp.pair_forces.pick(n)
         self._gather = kc.gather.pick(n)
@@ -173,6 +179,14 @@ class PairStage(Stage):
         self.xc = np.empty_like(xs)
         self.vc = np.empty_like(xs)
         self.fc = np.empty_like(xs)
+        if self._half_list:  # the slots of each cell, for the half list's search
+            self._gather(xs, order, self.xc)
+            origin, inv_size, ncell = self.grid
+            ntot = int(ncell.prod())
+            cid = np.empty(order.shape[0], np.int64)
+            kc.cell_ids.pick(self.n)(self.xc, origin, inv_size, ncell, per, cid)
+            self.start = np.empty(ntot + 1, np.int64)
+            kc.counting_sort(cid, ntot, np.empty_like(order), self.start)
         self.nl = None
         self.sorts += 1
 
@@ -211,8 +225,13 @@ class PairStage(Stage):
         # the last list's longest row plus a margin: one pass, no count
         cap = 0 if self.row_max is None else int(1.15 * self.row_max) + 8
         self.nl = nl = None  # the old list's memory is free for the new one
-        self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin, self.periodic,
-                                   self.L, self.inv_L, cap)
+        if self._half_list:  # searched out to the farthest any particle has moved
+            shift = math.sqrt(kc.max_moved2(xs, self.x_at_sort, self.L, self.inv_L))
+            self.nl = kn.build_half(self.xc, self.grid, self.start, self.range, self.skin,
+                                    self.periodic, self.L, self.inv_L, shift, cap)
+        else:
+            self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin,
+                                       self.periodic, self.L, self.inv_L, cap)
         self.row_max = int(np.diff(self.nl.ptr).max(initial=0))
         self.builds += 1
         return self.nl

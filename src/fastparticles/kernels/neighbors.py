@@ -62,6 +62,7 @@ from .cells import (CELL_MARGIN, MAX_CELLS, axis_cell, bin_particles, box_arrays
 # The search passes, named here too (the build's last steps; see stencil.py).
 from .stencil import (compact_rows, neighbor_count, neighbor_fill,  # noqa: F401
                       neighbor_fill_capped)
+from .stencil_half import half_count, half_fill, half_fill_capped  # noqa: F401
 
 
 # --- Python layer ------------------------------------------------------------
@@ -88,6 +89,9 @@ class NeighborList:
     xs_at_build : ndarray, shape (3, N)
         Copy of the positions the list was built from.
     """
+
+    #: True for a half list (:func:`build_half`: row i holds only j > i).
+    half = False
 
     def needs_rebuild(self, xs):
         """True when any particle moved more than ``skin / 2`` since the build."""
@@ -246,6 +250,67 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
     nl.L, nl.inv_L = L, inv_L
+    nl.xs_at_build = xs.copy()
+    return nl
+
+
+def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, cap=0):
+    """The half Verlet list of ``xs``: row ``i`` holds the ``j > i`` with
+    ``r < cutoff + skin``, ascending (``kernels.stencil_half``), for a caller
+    whose particle ``s`` was stored under the cell of slot ``s`` in ``start``
+    and has moved at most ``shift`` [m] since.  No checks.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (3, N)
+        Positions now [m], finite, in the slot order of ``start``.
+    grid_ : tuple
+        ``(origin, inv_size, ncell)`` from :func:`cell_grid`.
+    start : ndarray of int64, shape (ncell.prod() + 1,)
+        The slots of cell ``c`` are ``start[c]:start[c + 1]``.
+    cutoff, skin : float
+        [m].
+    periodic : ndarray of bool, shape (3,)
+    L, inv_L : ndarray, shape (3,)
+        :func:`image_arrays` of the box, in the positions' dtype.
+    shift : float
+        The largest displacement of a particle since it was stored [m].
+    cap : int, optional
+        A guess of the longest row (one pass), as :func:`build_in_grid`.
+
+    Returns
+    -------
+    NeighborList
+        With ``half`` True and ``order`` None (the slots are the order).
+    """
+    origin, inv_size, ncell = grid_
+    n = xs.shape[1]
+    rl = cutoff + skin
+    rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
+    rlw = float(rl) + float(shift)
+    reach_ = reach(rlw, inv_size)
+    cnt = np.empty(n, np.int64)
+    ptr = np.empty(n + 1, np.int64)
+    nbr = None
+    args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw)
+    if cap > 0:  # one pass into rows of a guessed capacity, kept if every row fits
+        buf = np.empty(n * int(cap), np.int32)
+        half_fill_capped.pick(n)(*args, int(cap), buf, cnt)
+        if n == 0 or cnt.max() <= cap:
+            exclusive_sum(cnt, ptr)
+            nbr = np.empty(int(ptr[n]), np.int32)
+            compact_rows.pick(n)(buf, int(cap), ptr, nbr)
+        del buf
+    else:
+        half_count.pick(n)(*args, cnt)
+    if nbr is None:
+        exclusive_sum(cnt, ptr)
+        nbr = np.empty(int(ptr[n]), np.int32)
+        half_fill.pick(n)(*args, ptr, nbr)
+    nl = NeighborList()
+    nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, None, start, ncell
+    nl.L, nl.inv_L, nl.half = L, inv_L, True
+    nl.cutoff, nl.skin, nl.periodic = cutoff, skin, periodic
     nl.xs_at_build = xs.copy()
     return nl
 

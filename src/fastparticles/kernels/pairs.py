@@ -29,7 +29,7 @@ import math
 from .._jit import prange, twin
 from ._lanes import box_scalars, separation, serial_sum
 # The half-list LJ kernel, named here too (pairs.lj_forces_half).
-from .pairs_half import lj_forces_half  # noqa: F401
+from .pairs_half import lj_forces_half, lj_forces_halflist  # noqa: F401
 
 
 @twin

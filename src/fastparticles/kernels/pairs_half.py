@@ -89,13 +89,66 @@ def lj_forces_half(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
     nblocks = max(nblocks, 1)  # 0 blocks would add nothing
     for b in prange(nblocks):
         _lj_block(xs, ptr, nbr, box, rc2, sigma * sigma, 24.0 * eps, b * n // nblocks,
-                  (b + 1) * n // nblocks, f)
+                  (b + 1) * n // nblocks, False, f)
+
+
+@twin
+def lj_forces_halflist(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, nblocks, f):
+    """:func:`lj_forces_half` over a *half* list (row i holds only the
+    ``j > i``, ascending: :func:`.neighbors.build_half`), the same bits.
+
+    A block takes the pairs of its particles with partners before the
+    block from the earlier blocks' rows, scanned in ascending row order and
+    computed from the particle's side: each particle still adds its pairs
+    in ascending partner order, so the bits are :func:`lj_forces`' over the
+    full list of the same pairs, for any ``nblocks`` and thread count.
+    Arguments as :func:`lj_forces_half`.
+    """
+    box = box_scalars(L, inv_L)
+    n = xs.shape[1]
+    nblocks = max(nblocks, 1)
+    for b in prange(nblocks):
+        _lj_block(xs, ptr, nbr, box, rc2, sigma * sigma, 24.0 * eps, b * n // nblocks,
+                  (b + 1) * n // nblocks, True, f)
 
 
 @jit
-def _lj_block(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
-    # lj_forces_half for the slots [lo, hi), writing only f[:, lo:hi]; a
-    # function of its own so the parallel copy runs the serial copy's code
+def _before_block_rows(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
+    # The pairs (p < lo, j in [lo, hi)) of a half list, added to f[:, j]
+    # from j's side, p ascending: j's first terms in the full list's order.
+    Lx, Ly, Lz, ix, iy, iz = box
+    x_ = xs[0]
+    y_ = xs[1]
+    z_ = xs[2]
+    for p in range(lo):
+        e = ptr[p + 1]
+        if e == ptr[p] or nbr[e - 1] < lo:
+            continue
+        xp = x_[p]
+        yp = y_[p]
+        zp = z_[p]
+        for k in range(_first_above(nbr, ptr[p], e, lo - 1), e):
+            j = nbr[k]
+            if j >= hi:
+                break
+            lx, ly, lz = separation(x_[j], y_[j], z_[j], xp, yp, zp, Lx, Ly, Lz, ix, iy, iz)
+            r2 = lx * lx + ly * ly + lz * lz
+            # the arithmetic of _lj_terms, term for term
+            ir2 = 1.0 / r2
+            s6 = s2 * ir2
+            s6 = s6 * s6 * s6
+            ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
+            ff = ff if r2 < rc2 else 0.0 * ff
+            f[0, j] += ff * lx
+            f[1, j] += ff * ly
+            f[2, j] += ff * lz
+
+
+@jit
+def _lj_block(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, half, f):
+    # lj_forces_half (half: lj_forces_halflist) for the slots [lo, hi),
+    # writing only f[:, lo:hi]; a function of its own so the parallel copy
+    # runs the serial copy's code
     x_ = xs[0]
     y_ = xs[1]
     z_ = xs[2]
@@ -109,14 +162,17 @@ def _lj_block(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
     gx = g[0]
     gy = g[1]
     gz = g[2]
-    for i in range(lo, hi):  # partners before the block, from i's side
-        a = ptr[i]
-        e = _first_above(nbr, a, ptr[i + 1], lo - 1)
-        _lj_terms(nbr, a, e, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
-        _add_terms(gx, gy, gz, e - a, f0, f1, f2, i)
+    if half:  # partners before the block: in the earlier rows
+        _before_block_rows(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f)
+    else:  # partners before the block, from i's side
+        for i in range(lo, hi):
+            a = ptr[i]
+            e = _first_above(nbr, a, ptr[i + 1], lo - 1)
+            _lj_terms(nbr, a, e, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
+            _add_terms(gx, gy, gz, e - a, f0, f1, f2, i)
     for i in range(lo, hi):  # partners after i: each pair once
         end = ptr[i + 1]
-        a = _first_above(nbr, ptr[i], end, i)
+        a = ptr[i] if half else _first_above(nbr, ptr[i], end, i)
         _lj_terms(nbr, a, end, x_[i], y_[i], z_[i], x_, y_, z_, box, rc2, s2, c24, gx, gy, gz)
         for q in range(_first_above(nbr, a, end, hi - 1) - a):  # j in this block
             j = nbr[a + q]
