@@ -82,11 +82,11 @@ def profile(cells=20, repeats=5, threads=None, warm=40):
     st = s.plan().forces[0]
     xs = np.ascontiguousarray(s.x.T)
     f = np.zeros_like(xs)
-    row_max = st.row_max
+    row_max, caps = st.row_max, st.caps
 
-    def rebuild(cap):
+    def rebuild(guess):
         def fn():  # the stage's rebuild at this state (gather, tests, build)
-            st.nl, st.row_max = None, (row_max if cap else None)
+            st.nl, st.row_max, st.caps = None, *((row_max, caps) if guess else (None, None))
             st.neighbors(xs)
         return fn
 

@@ -115,12 +115,16 @@ def test_half_list_is_the_upper_part_of_the_full_list(force, periodic, shift):
         l -= L[:, None] * np.rint(l * iL[:, None])
         pairs += int(((l * l).sum(0) < (RC + SKIN) ** 2).sum()) - 1
     assert full.ptr[-1] == pairs
-    for cap in (0, 1, 200):  # count + fill; one pass that overflows; one pass that fits
-        h = nb.build_half(xs, grid, start, RC, SKIN, per, L, iL, dmax, cap)
+    upper = np.array([(full.nbr[full.ptr[i]:full.ptr[i + 1]] > i).sum() for i in range(n)])
+    # count + fill; one pass where no row fits, where some do (filled again:
+    # the others), where all fit exactly
+    rng = np.random.default_rng(2)
+    for caps in (None, np.zeros(n, np.int64), upper + rng.integers(-3, 3, n), upper.copy()):
+        h = nb.build_half(xs, grid, start, RC, SKIN, per, L, iL, dmax, caps)
         assert h.half and h.ptr[-1] * 2 == full.ptr[-1]
         for i in range(n):
             row = full.nbr[full.ptr[i]:full.ptr[i + 1]]
-            assert np.array_equal(h.nbr[h.ptr[i]:h.ptr[i + 1]], row[row > i]), (cap, i)
+            assert np.array_equal(h.nbr[h.ptr[i]:h.ptr[i + 1]], row[row > i]), i
     if shift:  # the test moved particles out of the cells they are stored under
         origin, inv_size, ncell = grid
         cid = np.empty(n, np.int64)

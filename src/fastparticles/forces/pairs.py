@@ -152,6 +152,7 @@ class PairStage(Stage):
         self.cell = 0.5 * self.range * (1.0 + SKIN_FRACTION)
         self.order = None  # slot -> user index, renewed by _sort
         self.row_max = None  # the last list's longest row
+        self.caps = None  # half list: each slot's last row length plus a margin
         self.nl = None
         self.builds = 0  # list builds so far (a statistic; tests read it)
         self.sorts = 0  # cell-order renewals so far (a statistic)
@@ -171,6 +172,10 @@ class PairStage(Stage):
         per = self.periodic
         order, self.grid = kn.cell_grid(xs, self.cell, self.lo if per.any() else None,
                                         self.hi if per.any() else None, per)
+        if self.caps is not None:  # each particle's row capacity, to its new slot
+            user = np.empty_like(self.caps)
+            user[self.order] = self.caps
+            self.caps = user[order]
         self.order = order
         self.rank = np.empty_like(order)
         self.rank[order] = np.arange(order.shape[0])
@@ -228,7 +233,9 @@ class PairStage(Stage):
         if self._half_list:  # searched out to the farthest any particle has moved
             shift = math.sqrt(kc.max_moved2(xs, self.x_at_sort, self.L, self.inv_L))
             self.nl = kn.build_half(self.xc, self.grid, self.start, self.range, self.skin,
-                                    self.periodic, self.L, self.inv_L, shift, cap)
+                                    self.periodic, self.L, self.inv_L, shift, self.caps)
+            rows = np.diff(self.nl.ptr)
+            self.caps = rows + (rows >> 3) + 8
         else:
             self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin,
                                        self.periodic, self.L, self.inv_L, cap)

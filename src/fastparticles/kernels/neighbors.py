@@ -62,7 +62,8 @@ from .cells import (CELL_MARGIN, MAX_CELLS, axis_cell, bin_particles, box_arrays
 # The search passes, named here too (the build's last steps; see stencil.py).
 from .stencil import (compact_rows, neighbor_count, neighbor_fill,  # noqa: F401
                       neighbor_fill_capped)
-from .stencil_half import half_count, half_fill, half_fill_capped  # noqa: F401
+from .stencil_half import (compact_fitting, half_count, half_fill,  # noqa: F401
+                           half_fill_rows)
 
 
 # --- Python layer ------------------------------------------------------------
@@ -254,7 +255,7 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     return nl
 
 
-def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, cap=0):
+def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, caps=None):
     """The half Verlet list of ``xs``: row ``i`` holds the ``j > i`` with
     ``r < cutoff + skin``, ascending (``kernels.stencil_half``), for a caller
     whose particle ``s`` was stored under the cell of slot ``s`` in ``start``
@@ -275,8 +276,13 @@ def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, cap=0)
         :func:`image_arrays` of the box, in the positions' dtype.
     shift : float
         The largest displacement of a particle since it was stored [m].
-    cap : int, optional
-        A guess of the longest row (one pass), as :func:`build_in_grid`.
+    caps : ndarray of int64, shape (N,), optional
+        A guess of each row's length (say the last list's rows plus a
+        margin): one pass fills rows of these capacities, the rows that
+        did not fit are filled again once their length is known.  Omitted:
+        count, then fill.  Rows vary about twice as much in a half list as
+        in a full one, so one capacity for all rows would take about twice
+        the list's memory; per-row capacities take little more than it.
 
     Returns
     -------
@@ -291,22 +297,25 @@ def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, cap=0)
     reach_ = reach(rlw, inv_size)
     cnt = np.empty(n, np.int64)
     ptr = np.empty(n + 1, np.int64)
-    nbr = None
     args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw)
-    if cap > 0:  # one pass into rows of a guessed capacity, kept if every row fits
-        buf = np.empty(n * int(cap), np.int32)
-        half_fill_capped.pick(n)(*args, int(cap), buf, cnt)
-        if n == 0 or cnt.max() <= cap:
-            exclusive_sum(cnt, ptr)
-            nbr = np.empty(int(ptr[n]), np.int32)
-            compact_rows.pick(n)(buf, int(cap), ptr, nbr)
-        del buf
-    else:
-        half_count.pick(n)(*args, cnt)
-    if nbr is None:
+    if caps is not None and caps.shape == (n,):
+        caps = np.maximum(caps, 0)  # a row's capacity is never negative
+        off = np.empty(n + 1, np.int64)
+        exclusive_sum(caps, off)
+        buf = np.empty(int(off[n]), np.int32)
+        half_fill.pick(n)(*args, off, buf, cnt)
         exclusive_sum(cnt, ptr)
         nbr = np.empty(int(ptr[n]), np.int32)
-        half_fill.pick(n)(*args, ptr, nbr)
+        compact_fitting.pick(n)(buf, off, ptr, nbr)
+        del buf
+        over = np.flatnonzero(cnt > caps)
+        if over.size:
+            half_fill_rows.pick(n)(*args, over, ptr, nbr)
+    else:
+        half_count.pick(n)(*args, cnt)
+        exclusive_sum(cnt, ptr)
+        nbr = np.empty(int(ptr[n]), np.int32)
+        half_fill.pick(n)(*args, ptr, nbr, cnt)
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, None, start, ncell
     nl.L, nl.inv_L, nl.half = L, inv_L, True

@@ -127,9 +127,9 @@ def half_count(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl
 
 @twin
 def half_fill(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw, ptr,
-              nbr):
+              nbr, cnt):
     """Pass 2 of the half list: row ``i`` holds every ``j > i`` with
-    ``r^2 < rl2``, ascending.
+    ``r^2 < rl2``, ascending, and ``cnt[i]`` its length.
 
     Parameters
     ----------
@@ -152,26 +152,41 @@ def half_fill(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2
         ``cutoff + skin`` plus the largest displacement of a particle
         since it was stored under its cell [m].
     ptr : ndarray of int64, shape (N + 1,)
-        Row pointers (prefix sum of :func:`half_count`).
+        Row ``i`` goes to ``nbr[ptr[i]:ptr[i + 1]]``: the prefix sum of
+        :func:`half_count` (exact), or of guessed capacities, where a longer
+        row keeps its first ``ptr[i + 1] - ptr[i]`` entries.
     nbr : ndarray of int32, shape (ptr[N],)
-        Out: the partners ``j > i`` of i in ``nbr[ptr[i]:ptr[i + 1]]``.
+        Out: the partners ``j > i`` of i.
+    cnt : ndarray of int64, shape (N,)
+        Out: the true length of each row.
     """
     n = xc.shape[1]
     for c in prange((n + CHUNK - 1) // CHUNK):
         G = _gap_scratch(reach)
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2,
-                       rlw, nbr, ptr[i], ptr[i + 1] - ptr[i], G)
+            cnt[i] = _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L,
+                                inv_L, rl2, rlw, nbr, ptr[i], ptr[i + 1] - ptr[i], G)
 
 
 @twin
-def half_fill_capped(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw,
-                     cap, buf, cnt):
-    """One-pass fill of the half list into rows of capacity ``cap``, as
-    :func:`.stencil.neighbor_fill_capped`.  Parameters as :func:`half_fill`."""
-    n = xc.shape[1]
-    for c in prange((n + CHUNK - 1) // CHUNK):
-        G = _gap_scratch(reach)
-        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            cnt[i] = _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L,
-                                inv_L, rl2, rlw, buf, i * cap, cap, G)
+def half_fill_rows(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw,
+                   rows, ptr, nbr):
+    """:func:`half_fill` of the rows ``rows`` (int64) only, into exact
+    ``ptr``: the rows that did not fit their guessed capacity."""
+    for r in prange(rows.shape[0]):
+        i = rows[r]
+        _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw,
+                   nbr, ptr[i], ptr[i + 1] - ptr[i], _gap_scratch(reach))
+
+
+@twin
+def compact_fitting(buf, off, ptr, nbr):
+    """``nbr[ptr[i]:ptr[i + 1]] = buf[off[i]:...]`` for each row that fit
+    its capacity ``off[i + 1] - off[i]`` (the others are filled again)."""
+    for i in prange(ptr.shape[0] - 1):
+        a = ptr[i]
+        m = ptr[i + 1] - a
+        if m <= off[i + 1] - off[i]:
+            o = off[i]
+            for k in range(m):
+                nbr[a + k] = buf[o + k]
