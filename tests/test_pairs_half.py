@@ -97,7 +97,14 @@ def _stored(periodic, shift, seed=3, cell=1.3):
     rng = np.random.default_rng(seed + 1)
     d = rng.normal(size=xc.shape)
     d *= shift * rng.uniform(0.0, 1.0, xc.shape[1]) / np.linalg.norm(d, axis=0)
-    return xc + d, grid, start, per, (lo, hi), float(np.linalg.norm(d, axis=0).max())
+    moved = xc + d
+    lo_, hi_ = (lo, hi)
+    L, iL = nb.image_arrays(lo_, hi_, per, xs.dtype)
+    far2 = np.empty(ntot)
+    ident = np.arange(xc.shape[1])
+    dmax = nb.search_radii(moved, xc, ident, start, L, iL, RC + SKIN, far2)
+    assert np.isclose(dmax, np.linalg.norm(d, axis=0).max(), rtol=1e-12)
+    return moved, grid, start, per, (lo, hi), (far2, dmax)
 
 
 @pytest.mark.parametrize("periodic", [(True, True, True), (False, True, False)])
@@ -120,7 +127,7 @@ def test_half_list_is_the_upper_part_of_the_full_list(force, periodic, shift):
     # the others), where all fit exactly
     rng = np.random.default_rng(2)
     for caps in (None, np.zeros(n, np.int64), upper + rng.integers(-3, 3, n), upper.copy()):
-        h = nb.build_half(xs, grid, start, RC, SKIN, per, L, iL, dmax, caps)
+        h = nb.build_half(xs, grid, start, RC, SKIN, per, L, iL, *dmax, caps)
         assert h.half and h.ptr[-1] * 2 == full.ptr[-1]
         for i in range(n):
             row = full.nbr[full.ptr[i]:full.ptr[i + 1]]
@@ -139,7 +146,7 @@ def test_halflist_kernel_same_bits_as_full_list_for_any_block_count(force, perio
     xs, grid, start, per, (lo, hi), dmax = _stored(periodic, 0.6, seed=11)
     L, iL = nb.image_arrays(lo, hi, per, xs.dtype)
     full = nb.build(xs, RC, SKIN, lo, hi, per)
-    h = nb.build_half(xs, grid, start, RC, SKIN, per, L, iL, dmax)
+    h = nb.build_half(xs, grid, start, RC, SKIN, per, L, iL, *dmax)
     n = xs.shape[1]
     f0 = np.random.default_rng(9).normal(scale=2.0, size=xs.shape)
     ref = _full(xs, full, f0)

@@ -230,10 +230,12 @@ class PairStage(Stage):
         # the last list's longest row plus a margin: one pass, no count
         cap = 0 if self.row_max is None else int(1.15 * self.row_max) + 8
         self.nl = nl = None  # the old list's memory is free for the new one
-        if self._half_list:  # searched out to the farthest any particle has moved
-            shift = math.sqrt(kc.max_moved2(xs, self.x_at_sort, self.L, self.inv_L))
+        if self._half_list:  # each cell searched as far as its particles have moved
+            far2 = np.empty(self.start.shape[0] - 1)
+            shift = kn.search_radii.pick(self.n)(xs, self.x_at_sort, self.order, self.start,
+                                                 self.L, self.inv_L, self.range + self.skin, far2)
             self.nl = kn.build_half(self.xc, self.grid, self.start, self.range, self.skin,
-                                    self.periodic, self.L, self.inv_L, shift, self.caps)
+                                    self.periodic, self.L, self.inv_L, far2, shift, self.caps)
             rows = np.diff(self.nl.ptr)
             self.caps = rows + (rows >> 3) + 8
         else:

@@ -122,20 +122,6 @@ def moved_beyond(xs, xs0, L, inv_L, half_skin):
 
 
 @jit
-def max_moved2(xs, xs0, L, inv_L):
-    """The largest squared displacement [m^2] of a particle since ``xs0``
-    (minimum image on periodic axes, as :func:`moved_beyond`); positions
-    finite.  Arguments as :func:`moved_beyond`."""
-    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
-    m = 0.0
-    for i in range(xs.shape[1]):
-        dx, dy, dz = separation(xs[0, i], xs[1, i], xs[2, i], xs0[0, i], xs0[1, i], xs0[2, i],
-                                Lx, Ly, Lz, ix, iy, iz)
-        m = max(m, np.float64(dx * dx + dy * dy + dz * dz))
-    return m
-
-
-@jit
 def axis_cell(x, o, inv, n, per):
     """Along one axis: ``(t, c)``, the position in cell units from the
     origin ``o`` (float64) and the cell ``c`` in ``[0, n)``; on a periodic

@@ -63,7 +63,7 @@ from .cells import (CELL_MARGIN, MAX_CELLS, axis_cell, bin_particles, box_arrays
 from .stencil import (compact_rows, neighbor_count, neighbor_fill,  # noqa: F401
                       neighbor_fill_capped)
 from .stencil_half import (compact_fitting, half_count, half_fill,  # noqa: F401
-                           half_fill_rows)
+                           half_fill_rows, search_radii)
 
 
 # --- Python layer ------------------------------------------------------------
@@ -255,7 +255,7 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     return nl
 
 
-def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, caps=None):
+def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, far2, shift, caps=None):
     """The half Verlet list of ``xs``: row ``i`` holds the ``j > i`` with
     ``r < cutoff + skin``, ascending (``kernels.stencil_half``), for a caller
     whose particle ``s`` was stored under the cell of slot ``s`` in ``start``
@@ -274,8 +274,12 @@ def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, caps=N
     periodic : ndarray of bool, shape (3,)
     L, inv_L : ndarray, shape (3,)
         :func:`image_arrays` of the box, in the positions' dtype.
+    far2 : ndarray of float64, shape (ncell.prod(),)
+        Per cell, how far its particles are searched [m^2]
+        (:func:`.stencil_half.search_radii`).
     shift : float
-        The largest displacement of a particle since it was stored [m].
+        The largest displacement of a particle since it was stored [m]
+        (what :func:`.stencil_half.search_radii` returns).
     caps : ndarray of int64, shape (N,), optional
         A guess of each row's length (say the last list's rows plus a
         margin): one pass fills rows of these capacities, the rows that
@@ -297,7 +301,7 @@ def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, shift, caps=N
     reach_ = reach(rlw, inv_size)
     cnt = np.empty(n, np.int64)
     ptr = np.empty(n + 1, np.int64)
-    args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw)
+    args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw, far2)
     if caps is not None and caps.shape == (n,):
         caps = np.maximum(caps, 0)  # a row's capacity is never negative
         off = np.empty(n + 1, np.int64)

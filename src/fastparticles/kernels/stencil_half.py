@@ -38,12 +38,14 @@ def _fill_run(xi, yi, zi, x_, y_, z_, a, b, Lx, Ly, Lz, ix, iy, iz, rl2, out, ba
 
 @jit
 def _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw,
-               out, base, limit, G):
+               far2, out, base, limit, G):
     # The partners j > i of slot i: count (limit < 0) or write them, as
     # stencil._scan but over the cells after i's own only (whole planes and
     # rows of cells whose slots all precede i are skipped before any test)
     # and with the cells searched out to ``rlw`` (the list's range plus the
-    # largest displacement since the sort).
+    # largest displacement since the sort), each x-run trimmed to the cells
+    # within ``far2[c]`` (the range plus the cell's own largest move,
+    # squared): a cell whose particles moved less is searched less far.
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     px, py, pz = periodic[0], periodic[1], periodic[2]
     xi = xc[0, i]
@@ -88,11 +90,11 @@ def _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L,
                         qb = _pick(rx, xb0, xb1, xb2)
                         ka = kx
                         kx += qb - qa
-                        while qa < qb and gzy + G[ka] > far:
+                        while qa < qb and gzy + G[ka] > far2[by + qa]:
                             qa += 1
                             ka += 1
                         kb = ka + (qb - qa) - 1
-                        while qa < qb and gzy + G[kb] > far:
+                        while qa < qb and gzy + G[kb] > far2[by + qb - 1]:
                             qb -= 1
                             kb -= 1
                         if qa == qb:
@@ -111,7 +113,8 @@ def _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L,
 
 
 @twin
-def half_count(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw, cnt):
+def half_count(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw, far2,
+               cnt):
     """Pass 1 of the half list: ``cnt[i]`` (N,) int64, the partners ``j > i``.
 
     Parameters as :func:`half_fill`, less ``ptr`` and ``nbr``.
@@ -122,12 +125,12 @@ def half_count(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl
         G = _gap_scratch(reach)
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             cnt[i] = _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L,
-                                inv_L, rl2, rlw, empty, 0, -1, G)
+                                inv_L, rl2, rlw, far2, empty, 0, -1, G)
 
 
 @twin
-def half_fill(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw, ptr,
-              nbr, cnt):
+def half_fill(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw, far2,
+              ptr, nbr, cnt):
     """Pass 2 of the half list: row ``i`` holds every ``j > i`` with
     ``r^2 < rl2``, ascending, and ``cnt[i]`` its length.
 
@@ -151,6 +154,11 @@ def half_fill(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2
     rlw : float
         ``cutoff + skin`` plus the largest displacement of a particle
         since it was stored under its cell [m].
+    far2 : ndarray of float64, shape (ncell.prod(),)
+        Per cell, the squared distance [m^2] within which its particles
+        are searched: ``(cutoff + skin + d)^2`` with ``d`` the largest
+        displacement of its particles, and a margin
+        (:func:`search_radii`).
     ptr : ndarray of int64, shape (N + 1,)
         Row ``i`` goes to ``nbr[ptr[i]:ptr[i + 1]]``: the prefix sum of
         :func:`half_count` (exact), or of guessed capacities, where a longer
@@ -165,18 +173,18 @@ def half_fill(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2
         G = _gap_scratch(reach)
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             cnt[i] = _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L,
-                                inv_L, rl2, rlw, nbr, ptr[i], ptr[i + 1] - ptr[i], G)
+                                inv_L, rl2, rlw, far2, nbr, ptr[i], ptr[i + 1] - ptr[i], G)
 
 
 @twin
 def half_fill_rows(xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw,
-                   rows, ptr, nbr):
+                   far2, rows, ptr, nbr):
     """:func:`half_fill` of the rows ``rows`` (int64) only, into exact
     ``ptr``: the rows that did not fit their guessed capacity."""
     for r in prange(rows.shape[0]):
         i = rows[r]
         _scan_half(i, xc, origin, inv_size, start, ncell, periodic, reach, L, inv_L, rl2, rlw,
-                   nbr, ptr[i], ptr[i + 1] - ptr[i], _gap_scratch(reach))
+                   far2, nbr, ptr[i], ptr[i + 1] - ptr[i], _gap_scratch(reach))
 
 
 @twin
@@ -190,3 +198,26 @@ def compact_fitting(buf, off, ptr, nbr):
             o = off[i]
             for k in range(m):
                 nbr[a + k] = buf[o + k]
+
+
+@twin
+def search_radii(xs, xs0, order, start, L, inv_L, rl, far2):
+    """Per cell, ``far2[c] = (rl + d_c)^2`` with a margin, ``d_c`` [m] the
+    largest displacement since ``xs0`` of the particles stored in cell
+    ``c`` (slots ``start[c]:start[c + 1]``, slot ``s`` the particle
+    ``order[s]`` of ``xs``, ``xs0``: the caller's order, minimum image);
+    returns the largest ``d_c``.  Each cell writes its own entry."""
+    Lx, Ly, Lz, ix, iy, iz = box_scalars(L, inv_L)
+    ntot = start.shape[0] - 1
+    dmax = np.zeros(ntot)
+    for c in prange(ntot):
+        m = 0.0
+        for s in range(start[c], start[c + 1]):
+            p = order[s]
+            dx, dy, dz = separation(xs[0, p], xs[1, p], xs[2, p], xs0[0, p], xs0[1, p],
+                                    xs0[2, p], Lx, Ly, Lz, ix, iy, iz)
+            m = max(m, np.float64(dx * dx + dy * dy + dz * dz))
+        d = np.sqrt(m)
+        dmax[c] = d
+        far2[c] = (rl + d) * (rl + d) * (1 + 16 * CELL_MARGIN)
+    return dmax.max() if ntot > 0 else 0.0
