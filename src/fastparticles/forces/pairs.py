@@ -12,6 +12,13 @@ minimum image on periodic axes), never on a schedule.  The pair kernels sum
 only pairs within their own cutoff, so the forces do not depend on the skin
 or on when the list was rebuilt.
 
+A float64 scene whose pair forces are all Lennard-Jones gets a half list
+(``kernels.neighbors.build_half``: each pair once, in the row of its lower
+slot), searched in the cells of the last sort and summed by
+``kernels.pairs.lj_forces_halflist`` in the full list's order (the same
+bits); Contact, PairForce and float32 kernels read full rows, so scenes
+with them keep the full list.
+
 Locality: the stage keeps its own copy of the particles in cell order (slot
 ``s`` holds the user's particle ``order[s]``; the permutation is internal).
 At every evaluation the positions (velocities, forces so far) are gathered

@@ -36,6 +36,11 @@ The pipeline of :func:`build`:
    ``compact_rows``.  Pair kernels sum each particle's pairs in a fixed
    order that depends only on the set of pairs: the bits do not depend on
    the thread count, the cell size or the skin.
+5. :func:`build_half` instead (``kernels.stencil_half``): the *half* list
+   (row i holds the ``j > i``) for a caller whose particles are stored in
+   the cell order of a grid; searched in the cells they were stored
+   under, so no binning and no sort, and only the cells after a
+   particle's own.
 
 Distances use the minimum image on periodic axes, ``l -= L * rint(l / L)``,
 written with the precomputed ``1/L`` as ``l - L * rint(l * inv_L)``; on free
