@@ -266,6 +266,29 @@ def test_bits_independent_of_thread_count(monkeypatch):
     assert out[0] == out[1]
 
 
+@pytest.mark.parametrize("periodic", [(True, False, True), (False, False, False)])
+def test_lj_only_half_list_bits_independent_of_thread_count_and_list(monkeypatch, periodic):
+    # LJ alone runs on the half list (one block per thread): 1 and 2 threads,
+    # and the full-list kernel over the full list, give the same trajectory
+    from fastparticles.kernels import pairs as kp
+    monkeypatch.setattr(_jit, "FORCE", "parallel")
+    old = fp.get_threads()
+    out = []
+    try:
+        for threads, half in ((1, True), (2, True), (2, False)):
+            fp.set_threads(threads)
+            s, _ = lj_scene(periodic, seed=12)
+            st = s.plan().forces[0]
+            if not half:
+                st._half_list, st._lj = False, kp.lj_forces_half.pick(st.n)
+            s.step(0.003, 80, method="verlet")
+            assert st.nl.half == half and st.builds > 1
+            out.append((s.x.tobytes(), s.v.tobytes()))
+    finally:
+        fp.set_threads(old)
+    assert out[0] == out[1] == out[2]
+
+
 @pytest.mark.parametrize("method", fp.methods())
 def test_every_method_runs_a_pair_scene(method):
     s, _ = lj_scene((True, True, True), seed=9, shift=True)
