@@ -10,7 +10,8 @@ the load average.  It also checks that the two give the same bits.
 whole LJ melt (:func:`bench.lj_melt.run`'s scene, 20 warm steps, then
 ``steps`` timed), the pair stage on either kernel, alternating; prints the
 best atom-steps per second of each and whether the final states agree bit
-for bit.
+for bit.  "half" is the stage as it is: for this LJ-only scene, the half
+list and ``lj_forces_halflist``.
 """
 
 import os
@@ -67,8 +68,9 @@ def melt_once(cells, steps, kernel):
     s = melt_scene(cells)
     _ = s.f  # bind the stage
     st = s.plan().forces[0]
-    if kernel == "full":  # the stage as it was: the full-list kernel
-        st._lj, st._lj_half = kp.lj_forces.pick(st.n), False
+    if kernel == "full":  # the stage as it was: the full list and its kernel
+        st._lj, st._lj_half, st._half_list = kp.lj_forces.pick(st.n), False, False
+        st.nl, st.row_max = None, None  # binding built a half list: build the full one
     s.step(DT, 20, method="verlet")
     t0 = time.perf_counter()
     s.step(DT, steps, method="verlet")
