@@ -12,6 +12,13 @@ minimum image on periodic axes), never on a schedule.  The pair kernels sum
 only pairs within their own cutoff, so the forces do not depend on the skin
 or on when the list was rebuilt.
 
+A float64 scene whose pair forces are all Lennard-Jones gets a half list
+(``kernels.neighbors.build_half``: each pair once, in the row of its lower
+slot), searched in the cells of the last sort and summed by
+``kernels.pairs.lj_forces_halflist`` in the full list's order (the same
+bits); Contact, PairForce and float32 kernels read full rows, so scenes
+with them keep the full list.
+
 Locality: the stage keeps its own copy of the particles in cell order (slot
 ``s`` holds the user's particle ``order[s]``; the permutation is internal).
 At every evaluation the positions (velocities, forces so far) are gathered
@@ -133,8 +140,14 @@ class PairStage(Stage):
         # float32 sums in float64 registers, which the half list's stores
         # into f would round, so it keeps the full list
         self._lj_half = half = dt == np.float64
-        self._lj = (kp.lj_forces_half if half else kp.lj_forces).pick(n)
-        self._lj_blocks = half and self._lj is kp.lj_forces_half.parallel
+        # LJ alone (float64): a half list, each pair once in the row of its
+        # lower slot (half the search, half the memory); contact and user
+        # pair kernels read full rows, so scenes with them keep the full list
+        self._half_list = half and not (contacts or users)
+        lj_kernel = (kp.lj_forces_halflist if self._half_list else
+                     kp.lj_forces_half if half else kp.lj_forces)
+        self._lj = lj_kernel.pick(n)
+        self._lj_blocks = half and self._lj is lj_kernel.parallel
         self._contact = kp.contact_forces.pick(n)
         self._user = kp.pair_forces.pick(n)
         self._gather = kc.gather.pick(n)
@@ -146,6 +159,7 @@ class PairStage(Stage):
         self.cell = 0.5 * self.range * (1.0 + SKIN_FRACTION)
         self.order = None  # slot -> user index, renewed by _sort
         self.row_max = None  # the last list's longest row
+        self.caps = None  # half list: each slot's last row length plus a margin
         self.nl = None
         self.builds = 0  # list builds so far (a statistic; tests read it)
         self.sorts = 0  # cell-order renewals so far (a statistic)
@@ -165,6 +179,10 @@ class PairStage(Stage):
         per = self.periodic
         order, self.grid = kn.cell_grid(xs, self.cell, self.lo if per.any() else None,
                                         self.hi if per.any() else None, per)
+        if self.caps is not None:  # each particle's row capacity, to its new slot
+            user = np.empty_like(self.caps)
+            user[self.order] = self.caps
+            self.caps = user[order]
         self.order = order
         self.rank = np.empty_like(order)
         self.rank[order] = np.arange(order.shape[0])
@@ -173,6 +191,14 @@ class PairStage(Stage):
         self.xc = np.empty_like(xs)
         self.vc = np.empty_like(xs)
         self.fc = np.empty_like(xs)
+        if self._half_list:  # the slots of each cell, for the half list's search
+            self._gather(xs, order, self.xc)
+            origin, inv_size, ncell = self.grid
+            ntot = int(ncell.prod())
+            cid = np.empty(order.shape[0], np.int64)
+            kc.cell_ids.pick(self.n)(self.xc, origin, inv_size, ncell, per, cid)
+            self.start = np.empty(ntot + 1, np.int64)
+            kc.counting_sort(cid, ntot, np.empty_like(order), self.start)
         self.nl = None
         self.sorts += 1
 
@@ -211,8 +237,17 @@ class PairStage(Stage):
         # the last list's longest row plus a margin: one pass, no count
         cap = 0 if self.row_max is None else int(1.15 * self.row_max) + 8
         self.nl = nl = None  # the old list's memory is free for the new one
-        self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin, self.periodic,
-                                   self.L, self.inv_L, cap)
+        if self._half_list:  # each cell searched as far as its particles have moved
+            far2 = np.empty(self.start.shape[0] - 1)
+            shift = kn.search_radii.pick(self.n)(xs, self.x_at_sort, self.order, self.start,
+                                                 self.L, self.inv_L, self.range + self.skin, far2)
+            self.nl = kn.build_half(self.xc, self.grid, self.start, self.range, self.skin,
+                                    self.periodic, self.L, self.inv_L, far2, shift, self.caps)
+            rows = np.diff(self.nl.ptr)
+            self.caps = rows + (rows >> 3) + 8
+        else:
+            self.nl = kn.build_in_grid(self.xc, self.grid, self.range, self.skin,
+                                       self.periodic, self.L, self.inv_L, cap)
         self.row_max = int(np.diff(self.nl.ptr).max(initial=0))
         self.builds += 1
         return self.nl

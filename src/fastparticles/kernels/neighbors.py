@@ -36,6 +36,11 @@ The pipeline of :func:`build`:
    ``compact_rows``.  Pair kernels sum each particle's pairs in a fixed
    order that depends only on the set of pairs: the bits do not depend on
    the thread count, the cell size or the skin.
+5. :func:`build_half` instead (``kernels.stencil_half``): the *half* list
+   (row i holds the ``j > i``) for a caller whose particles are stored in
+   the cell order of a grid; searched in the cells they were stored
+   under, so no binning and no sort, and only the cells after a
+   particle's own.
 
 Distances use the minimum image on periodic axes, ``l -= L * rint(l / L)``,
 written with the precomputed ``1/L`` as ``l - L * rint(l * inv_L)``; on free
@@ -62,6 +67,8 @@ from .cells import (CELL_MARGIN, MAX_CELLS, axis_cell, bin_particles, box_arrays
 # The search passes, named here too (the build's last steps; see stencil.py).
 from .stencil import (compact_rows, neighbor_count, neighbor_fill,  # noqa: F401
                       neighbor_fill_capped)
+from .stencil_half import (compact_fitting, half_count, half_fill,  # noqa: F401
+                           half_fill_rows, search_radii)
 
 
 # --- Python layer ------------------------------------------------------------
@@ -88,6 +95,9 @@ class NeighborList:
     xs_at_build : ndarray, shape (3, N)
         Copy of the positions the list was built from.
     """
+
+    #: True for a half list (:func:`build_half`: row i holds only j > i).
+    half = False
 
     def needs_rebuild(self, xs):
         """True when any particle moved more than ``skin / 2`` since the build."""
@@ -246,6 +256,79 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     nl = NeighborList()
     nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, order, start, ncell
     nl.L, nl.inv_L = L, inv_L
+    nl.xs_at_build = xs.copy()
+    return nl
+
+
+def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, far2, shift, caps=None):
+    """The half Verlet list of ``xs``: row ``i`` holds the ``j > i`` with
+    ``r < cutoff + skin``, ascending (``kernels.stencil_half``), for a caller
+    whose particle ``s`` was stored under the cell of slot ``s`` in ``start``
+    and has moved at most ``shift`` [m] since.  No checks.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (3, N)
+        Positions now [m], finite, in the slot order of ``start``.
+    grid_ : tuple
+        ``(origin, inv_size, ncell)`` from :func:`cell_grid`.
+    start : ndarray of int64, shape (ncell.prod() + 1,)
+        The slots of cell ``c`` are ``start[c]:start[c + 1]``.
+    cutoff, skin : float
+        [m].
+    periodic : ndarray of bool, shape (3,)
+    L, inv_L : ndarray, shape (3,)
+        :func:`image_arrays` of the box, in the positions' dtype.
+    far2 : ndarray of float64, shape (ncell.prod(),)
+        Per cell, how far its particles are searched [m^2]
+        (:func:`.stencil_half.search_radii`).
+    shift : float
+        The largest displacement of a particle since it was stored [m]
+        (what :func:`.stencil_half.search_radii` returns).
+    caps : ndarray of int64, shape (N,), optional
+        A guess of each row's length (say the last list's rows plus a
+        margin): one pass fills rows of these capacities, the rows that
+        did not fit are filled again once their length is known.  Omitted:
+        count, then fill.  Rows vary about twice as much in a half list as
+        in a full one, so one capacity for all rows would take about twice
+        the list's memory; per-row capacities take little more than it.
+
+    Returns
+    -------
+    NeighborList
+        With ``half`` True and ``order`` None (the slots are the order).
+    """
+    origin, inv_size, ncell = grid_
+    n = xs.shape[1]
+    rl = cutoff + skin
+    rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
+    rlw = float(rl) + float(shift)
+    reach_ = reach(rlw, inv_size)
+    cnt = np.empty(n, np.int64)
+    ptr = np.empty(n + 1, np.int64)
+    args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw, far2)
+    if caps is not None and caps.shape == (n,):
+        caps = np.maximum(caps, 0)  # a row's capacity is never negative
+        off = np.empty(n + 1, np.int64)
+        exclusive_sum(caps, off)
+        buf = np.empty(int(off[n]), np.int32)
+        half_fill.pick(n)(*args, off, buf, cnt)
+        exclusive_sum(cnt, ptr)
+        nbr = np.empty(int(ptr[n]), np.int32)
+        compact_fitting.pick(n)(buf, off, ptr, nbr)
+        del buf
+        over = np.flatnonzero(cnt > caps)
+        if over.size:
+            half_fill_rows.pick(n)(*args, over, ptr, nbr)
+    else:
+        half_count.pick(n)(*args, cnt)
+        exclusive_sum(cnt, ptr)
+        nbr = np.empty(int(ptr[n]), np.int32)
+        half_fill.pick(n)(*args, ptr, nbr, cnt)
+    nl = NeighborList()
+    nl.ptr, nl.nbr, nl.order, nl.cell_start, nl.ncell = ptr, nbr, None, start, ncell
+    nl.L, nl.inv_L, nl.half = L, inv_L, True
+    nl.cutoff, nl.skin, nl.periodic = cutoff, skin, periodic
     nl.xs_at_build = xs.copy()
     return nl
 
