@@ -29,7 +29,7 @@ def rows(cells=20, steps=100, repeats=2):
     for threads in (1, 2):
         best = max((lj_melt.run(cells, steps, threads, state) for _ in range(repeats)),
                    key=lambda r: r["atom_steps_per_s"])
-        out.append({"code": "fastparticles", "policy": "exact", **best,
+        out.append({"code": "fastparticles", "policy": "exact", "window": f"0-{steps}", **best,
                     "load_1min": os.getloadavg()[0]})
         print(json.dumps(out[-1]), flush=True)
         if ref is None:

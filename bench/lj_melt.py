@@ -42,19 +42,29 @@ def melt_scene(cells=20, seed=1, skin=SKIN, x=None, v=None, side=None):
     return s
 
 
-def run(cells=20, steps=100, threads=None, state=None):
-    """Atom-steps per second of ``steps`` verlet steps (after 20 warm steps);
-    ``state``: a dict with ``x``, ``v`` (N, 3), ``box_lo``, ``box_hi`` to
-    start from (LAMMPS's, :func:`bench.lammps_ref.lj_initial_state`)."""
+def run(cells=20, steps=100, threads=None, state=None, window="start"):
+    """Atom-steps per second of ``steps`` verlet steps; ``state``: a dict
+    with ``x``, ``v`` (N, 3), ``box_lo``, ``box_hi`` to start from
+    (LAMMPS's, :func:`bench.lammps_ref.lj_initial_state`).
+
+    ``window="start"``: steps 0 .. steps of a fresh scene, as LAMMPS's
+    ``run`` times them (its setup, with the first neighbour list, untimed:
+    here ``energy()`` builds the first list); a throwaway copy stepped 20
+    times first compiles or loads every kernel, the one-pass build (used
+    from the second list on) included.  ``"warm"``: steps 20 .. 20 + steps
+    of the scene itself (the window of the earlier runs)."""
     if threads is not None:
         fp.set_threads(threads)
-    if state is None:
-        s = melt_scene(cells)
-    else:
-        s = melt_scene(x=state["x"], v=state["v"], side=(state["box_lo"], state["box_hi"]))
-    # warm: kernels compiled or loaded from the cache, the one-pass build
-    # (from the second list on) loaded too; LAMMPS's setup is not timed either
+
+    def scene():
+        if state is None:
+            return melt_scene(cells)
+        return melt_scene(x=state["x"], v=state["v"], side=(state["box_lo"], state["box_hi"]))
+    s = scene()
     s.step(DT, 20, method="verlet")
+    if window == "start":
+        s = scene()
+        s.energy()  # the first list, as LAMMPS's setup builds it
     t0 = time.perf_counter()
     s.step(DT, steps, method="verlet")
     wall = time.perf_counter() - t0
