@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 
 import fastparticles as fp
-from fastparticles.kernels import neighbors as kn
 
 from . import lj_melt
 from .conftest import run_bench
@@ -144,8 +143,11 @@ def test_stage_scaling(benchmark, n, part):
     _ = s.f  # bind: sort, build, compile
     st = s.plan().forces[0]
     if part == "build":
-        def go():
-            kn.build_in_grid(st.xc, st.grid, st.range, st.skin, st.periodic, st.L, st.inv_L)
+        xs = np.ascontiguousarray(s.x.T)
+
+        def go():  # the stage's own rebuild (the half list for this LJ-only scene)
+            st.nl = None
+            st.neighbors(xs)
     else:
         f = np.zeros_like(st.xc)
 
