@@ -28,9 +28,9 @@ def lull(x, v, t):
     return (0.1, 0.0, 0.0)
 
 
-def base_scene(dtype=np.float64):
+def base_scene(dtype=np.float64, run=True):
     """Every kind of member non-empty, values away from the defaults, and a
-    controller step size chosen by an adaptive run."""
+    controller step size chosen by an adaptive run (``run``)."""
     rng = np.random.default_rng(11)
     s = fp.Scene(dtype=dtype)
     s.add_particles(rng.uniform(0.2, 1.0, (6, 3)), v=rng.normal(scale=0.2, size=(6, 3)),
@@ -41,7 +41,8 @@ def base_scene(dtype=np.float64):
     s.add(fp.Springs([[3, 4], [4, 5], [3, 5]], ks=25.0, kd=0.1, rest=0.4))
     s.add(fp.Plane(point=(0, 0, 0.1), normal=(0, 0.3, 1), restitution=0.8, friction=0.4))
     s.pin([2])
-    s.run(0.02, dt=5e-3, method="rk45", rtol=1e-5, atol=1e-8)
+    if run:
+        s.run(0.02, dt=5e-3, method="rk45", rtol=1e-5, atol=1e-8)
     return s
 
 
@@ -309,7 +310,9 @@ def test_newer_version_says_so(good, tmp_path):
 
 
 def test_float32_overflow_of_a_parameter_names_it(tmp_path):
-    good = base_scene(np.float32).save(tmp_path / "f32.npz")
+    # Not stepped: the check is the loader's, and stepping would compile the
+    # float32 kernels for nothing.
+    good = base_scene(np.float32, run=False).save(tmp_path / "f32.npz")
     data = members(good)
     data["spring_ks"][1] = 1e300  # finite in float64, not in the float32 scene
     path = write(tmp_path / "big.npz", data)

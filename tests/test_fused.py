@@ -92,7 +92,7 @@ def test_fused_equals_generic(kernels, method, dtype, drag, planes, pins):
 
 
 @pytest.mark.parametrize("method", FUSED)
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dtype", [np.float64, F32_SLOW])
 @pytest.mark.parametrize("drag", [False, True])
 @pytest.mark.parametrize("planes", [1, 3])
 def test_fused_uniform_mass_equals_generic(kernels, method, dtype, drag, planes):
@@ -241,7 +241,7 @@ def test_one_pass_derivative(kernels, dtype, drag, uniform):
 
 
 @pytest.mark.parametrize("method", FUSED)
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dtype", [np.float64, F32_SLOW])
 @pytest.mark.parametrize("planes", [0, 1, 3])
 def test_coupled_step_equals_generic(kernels, method, dtype, planes):
     a = cloth_scene(dtype, planes=planes)
