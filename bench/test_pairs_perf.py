@@ -100,7 +100,8 @@ def granular_scene(n):
 
 @pytest.mark.parametrize("threads", THREADS)
 @pytest.mark.parametrize("n", [pytest.param(2000, marks=Q, id="2000"),
-                               pytest.param(100_000, id="1e5")])
+                               pytest.param(100_000, id="1e5"),
+                               pytest.param(1_000_000, marks=F, id="1e6")])
 def test_granular(benchmark, n, threads, threads_set):
     from . import lammps_ref as ref
     threads_set(threads)
@@ -116,16 +117,18 @@ def test_granular(benchmark, n, threads, threads_set):
 
 
 @pytest.mark.parametrize("threads", THREADS)
-def test_granular_lammps(benchmark, threads):
+@pytest.mark.parametrize("n", [pytest.param(100_000, id="1e5"),
+                               pytest.param(1_000_000, marks=F, id="1e6")])
+def test_granular_lammps(benchmark, n, threads):
     ref = _lammps()
     out = {}
 
     def go():
-        out.update(ref.run_granular(100_000, threads=threads, steps=50))
+        out.update(ref.run_granular(n, threads=threads, steps=50))
 
     benchmark.pedantic(go, rounds=1, iterations=1, warmup_rounds=0)
     benchmark.extra_info.update(scene="granular", code="lammps gran/hooke/omp",
-                                threads=threads, particles=100_000,
+                                threads=threads, particles=n,
                                 particle_steps_per_s=out["particle_steps_per_s"],
                                 load_1min=os.getloadavg()[0])
     assert out["particle_steps_per_s"] > 0
