@@ -1,8 +1,8 @@
 """Pair forces at scale (issue: "works for 0, 1 and 10^7 particles").
 
-The 10^7-particle LJ liquid is in the full stress tier (``-m stress``: about
-3 GB and a few minutes on 2 cores); a 10^5 copy of the same checks runs in
-the quick tier.  A brute-force reference over 10^7 particles is out of reach,
+The 10^7-particle LJ liquid is in the full stress tier (``-m stress``: 77 s
+and a peak RSS of 5.9 GB, the test's own arrays included, on the 2-core Xeon
+VM); a 16,384-particle copy of the same checks runs in the quick tier.  A brute-force reference over 10^7 particles is out of reach,
 so the forces of a random sample of particles are checked against a direct
 sum over every particle (minimum image), and the total force against zero
 (Newton's third law: the pair forces sum to round-off).
