@@ -208,3 +208,20 @@ def test_version_2_file_without_cell_order_loads_and_steps(tmp_path):
     t = fp.Scene.load(tmp_path / "v2.npz", pair_forces=[soft])
     t.step(1e-3, 5, method="verlet")
     assert np.isfinite(t.x).all()
+
+
+def test_cell_order_positions_for_a_scene_without_pair_forces_are_refused(tmp_path):
+    # A file claiming the pair stage's sort positions for a scene that has no
+    # pair stage is inconsistent: refused, naming the file and the field.
+    s = fp.Scene()
+    s.add_particles(np.random.default_rng(4).uniform(0.0, 1.0, (7, 3)))
+    s.add(fp.Gravity((0.0, 0.0, -2.0)))
+    data = members(s.save(tmp_path / "plain.npz"))
+    assert data["pair_x_at_sort"].shape[0] == 0
+    data["pair_x_at_sort"] = data["xs"][None].copy()
+    path = tmp_path / "bad.npz"
+    write(path, data)
+    with pytest.raises(ValueError) as e:
+        fp.Scene.load(path)
+    msg = str(e.value)
+    assert str(path) in msg and "'pair_x_at_sort'" in msg and "no pair forces" in msg, msg
