@@ -230,7 +230,9 @@ def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     origin, inv_size, ncell = grid_
     n = xs.shape[1]
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
-    reach_ = reach(rl, inv_size)
+    # never more cells than the axis has: a nearly flat axis (extent 1e-12)
+    # is one cell of that width, and its reach would size the gap scratch
+    reach_ = np.minimum(reach(rl, inv_size), ncell)
     xc = np.empty_like(xs)
     gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
@@ -303,7 +305,7 @@ def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, far2, shift, 
     rl = cutoff + skin
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
     rlw = float(rl) + float(shift)
-    reach_ = reach(rlw, inv_size)
+    reach_ = np.minimum(reach(rlw, inv_size), ncell)  # as in _lists
     cnt = np.empty(n, np.int64)
     ptr = np.empty(n + 1, np.int64)
     args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw, far2)
