@@ -275,22 +275,23 @@ def test_kick_widens_the_search_radii_without_a_resort():
 
 
 def test_rows_overflowing_their_capacity_are_filled_again():
-    # a sudden compression (x 0.9 about the centre) after a first build: the
+    # a sudden compression (x 0.85 about the centre of a dense cluster, each
+    # particle moved less than the re-sort shift) after a first build: the
     # rows grow past the capacities the last list gave them, the re-fill
     # path runs, and the forces are the brute force's
-    x = _liquid(6, 1.2, (0.0, 0.0, 0.0), 0.1, 23)
+    x = _liquid(8, 0.5, (0.0, 0.0, 0.0), 0.05, 23)
     s = _scene(x, skin=0.4)
     _check_brute(s)
     st = _stage(s)
     caps = st.caps.copy()
     sorts = st.sorts
     c = x.mean(0)
-    s.x = c + 0.9 * (s.x - c)
+    s.x = c + 0.85 * (s.x - c)
     _check_brute(s)
     st = _stage(s)
     rows = np.diff(st.nl.ptr)
     assert st.sorts == sorts  # the slots kept: caps and rows compare slot by slot
-    assert (rows > caps).sum() > 10  # those rows were filled again
+    assert (rows > caps).sum() > 100  # those rows were filled again
     # a stronger compression re-sorts (the capacities follow the particles)
     s.x = c + 0.6 * (s.x - c)
     _check_brute(s)

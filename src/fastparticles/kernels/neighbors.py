@@ -224,15 +224,21 @@ def build(xs, cutoff, skin, lo=None, hi=None, periodic=None, max_cells=None):
     return nl
 
 
+def _reach(rl, inv_size, ncell):
+    # cells.reach, 1 on an axis of one cell: a nearly flat axis (extent
+    # 1e-12, or 1e-300) is one cell that narrow, and rl / width cells would
+    # size the gap scratch (a MemoryError) or overflow; one cell is all
+    # there is to search
+    return reach(rl, np.where(ncell > 1, inv_size, 0.0))
+
+
 def _lists(xs, grid_, order, start, per, L, inv_L, rl, cap=0):
     # The count and fill passes over particles binned into grid_ (order,
     # start from the counting sort); a NeighborList less its box fields.
     origin, inv_size, ncell = grid_
     n = xs.shape[1]
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
-    # never more cells than the axis has: a nearly flat axis (extent 1e-12)
-    # is one cell of that width, and its reach would size the gap scratch
-    reach_ = np.minimum(reach(rl, inv_size), ncell)
+    reach_ = _reach(rl, inv_size, ncell)
     xc = np.empty_like(xs)
     gather.pick(n)(xs, order, xc)
     cnt = np.empty(n, np.int64)
@@ -305,7 +311,7 @@ def build_half(xs, grid_, start, cutoff, skin, periodic, L, inv_L, far2, shift, 
     rl = cutoff + skin
     rl2 = xs.dtype.type(rl) * xs.dtype.type(rl)
     rlw = float(rl) + float(shift)
-    reach_ = np.minimum(reach(rlw, inv_size), ncell)  # as in _lists
+    reach_ = _reach(rlw, inv_size, ncell)
     cnt = np.empty(n, np.int64)
     ptr = np.empty(n + 1, np.int64)
     args = (xs, origin, inv_size, start, ncell, periodic, reach_, L, inv_L, rl2, rlw, far2)
