@@ -312,7 +312,7 @@ def test_nan_position_gives_an_instability_error_at_one_step(periodic, method):
     x1, v1, t1 = s.x.copy(), s.v.copy(), s.t
     y = x1.copy()
     y[9, 1] = np.nan
-    s.x = y
+    s.x[...] = y  # in place: the setter refuses NaN, a blown-up state does not ask
     with pytest.raises(fp.InstabilityError):
         s.step(0.002, 20, method=method)
     # the scene is at one step: the one before the failed step
