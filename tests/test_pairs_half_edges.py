@@ -23,6 +23,17 @@ from test_interactions import lattice, lj_brute, separations
 EPS, SIG, RC, SKIN = 0.85, 1.1, 2.5, 0.3
 
 
+@pytest.fixture(params=["serial", "parallel"])
+def kernels(request, monkeypatch):
+    """The serial kernels, or the parallel ones on 2 threads (2 blocks of
+    slots in the LJ kernel, chunks in the list passes, even for 0-2 particles)."""
+    monkeypatch.setattr(_jit, "FORCE", request.param)
+    old = fp.get_threads()
+    fp.set_threads(2 if request.param == "parallel" else 1)
+    yield request.param
+    fp.set_threads(old)
+
+
 def _scene(x, v=None, lo=None, hi=None, periodic=None, skin=SKIN, shift=False):
     s = fp.Scene()
     s.add_particles(np.asarray(x, float).reshape(-1, 3),
@@ -64,7 +75,7 @@ def _liquid(k, spacing, origin, jitter, seed):
 
 @pytest.mark.parametrize("n", [0, 1])
 @pytest.mark.parametrize("periodic", [None, (True, False, True)])
-def test_zero_and_one_particle(n, periodic):
+def test_zero_and_one_particle(n, periodic, kernels):
     lo, hi = np.array([-2.0, 0.0, 1.0]), np.array([6.0, 7.5, 8.0])
     s = _scene(np.full((n, 3), 0.75) + lo, np.full((n, 3), 0.4), lo, hi, periodic)
     assert s.f.shape == (n, 3) and not s.f.any()
@@ -79,7 +90,7 @@ def test_zero_and_one_particle(n, periodic):
     assert s.energy().potential == 0.0
 
 
-def test_two_particles_exactly_at_the_cutoff_and_across_the_boundary():
+def test_two_particles_exactly_at_the_cutoff_and_across_the_boundary(kernels):
     # box [0, 8) periodic on x: every value below is a binary fraction, so
     # the minimum image of 1.0 - 6.5 is exactly 2.5 = RC (r2 == rc2: out,
     # the kernels' r2 < rc2) and the second pair, 2^-20 closer, is in
@@ -106,7 +117,7 @@ def test_two_particles_exactly_at_the_cutoff_and_across_the_boundary():
 
 # -- all in one cell, one far away, nearly flat clusters ---------------------------------
 
-def test_all_particles_in_one_cell():
+def test_all_particles_in_one_cell(kernels):
     rng = np.random.default_rng(21)
     x = rng.random((40, 3)) * 0.9 * SIG - 3.0
     s = _scene(x)
@@ -117,7 +128,7 @@ def test_all_particles_in_one_cell():
 
 
 @pytest.mark.parametrize("flat", [1e-12, 1e-300])
-def test_nearly_flat_cluster(flat):
+def test_nearly_flat_cluster(flat, kernels):
     # extents of 1e-12 m (and a subnormal-ish 1e-300) on two axes: the grid
     # has one cell of that width there, and the search reach in cells
     # (range / width) must not size anything (it was a MemoryError)
@@ -139,7 +150,7 @@ def test_nearly_flat_cluster_full_list_build():
     assert np.array_equal(np.diff(nl.ptr), [2, 2, 2])
 
 
-def test_one_particle_far_outside_on_free_axes():
+def test_one_particle_far_outside_on_free_axes(kernels):
     x = _liquid(3, 1.15, (0.3, -0.2, 0.1), 0.1, 9)
     x = np.vstack([x, [[1e6 * SIG, -0.2, 0.3]], [[5.0, -1e6 * SIG, 2e6 * SIG]]])
     v = np.random.default_rng(9).normal(0.0, 0.5, x.shape)
@@ -154,7 +165,7 @@ def test_one_particle_far_outside_on_free_axes():
 
 @pytest.mark.parametrize("periodic", [(True, False, True), (False, True, False),
                                       (True, True, False)])
-def test_mixed_boxes(periodic):
+def test_mixed_boxes(periodic, kernels):
     lo = np.array([-1.5, 0.25, 3.0])
     side = np.array([6.4, 7.2, 6.8])
     x = _liquid(5, side / 5, lo, 0.3, 4)
@@ -163,12 +174,12 @@ def test_mixed_boxes(periodic):
     x[1, 0] += side[0] * periodic[0]  # unwrapped on a periodic axis
     s = _scene(x, lo=lo, hi=lo + side, periodic=periodic)
     _check_brute(s, periodic, side)
-    for sh in (True,):  # the shifted potential reads the same list
-        s2 = _scene(x, lo=lo, hi=lo + side, periodic=periodic, shift=sh)
-        _check_brute(s2, periodic, side, shift=sh)
+    # the shifted potential's energy reads the same list
+    s2 = _scene(x, lo=lo, hi=lo + side, periodic=periodic, shift=True)
+    _check_brute(s2, periodic, side, shift=True)
 
 
-def test_box_barely_larger_than_twice_the_list_range():
+def test_box_barely_larger_than_twice_the_list_range(kernels):
     # L = 2 (RC + SKIN) (1 + 1e-9) on every axis: the stencil covers whole
     # axes, and the minimum image of every listed pair is unique
     L = 2 * (RC + SKIN) * (1 + 1e-9)
@@ -182,6 +193,26 @@ def test_box_barely_larger_than_twice_the_list_range():
     per2 = (True, False, True)
     s2 = _scene(x, lo=lo, hi=lo + side, periodic=per2)
     _check_brute(s2, per2, side)
+
+
+def test_box_of_twice_the_cutoff_leaves_no_default_skin(kernels):
+    # L = 2 RC (1 + 1e-9) and no skin given: the default skin is cut to
+    # L / 2 - RC (about 1e-9 m), so nearly every step rebuilds the list; the
+    # trajectory is the full list's and the forces the brute force's
+    side = np.full(3, 2 * RC * (1 + 1e-9))
+    lo = np.array([-0.5, 0.0, 0.25])
+    x = _liquid(4, side / 4, lo, 0.15, 8)
+    v = np.random.default_rng(8).normal(0.0, 0.5, x.shape)
+    per = (True, True, True)
+    a, b = (_scene(x, v, lo, lo + side, per, skin=None) for _ in range(2))
+    sa, sb = _stage(a), _stage(b)
+    assert 0 < sa.skin < 1e-8
+    _full_list(sb)
+    for s in (a, b):
+        s.step(0.001, 30, method="verlet")
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+    assert sa.builds > 25 and sa.builds == sb.builds and not sb.nl.half
+    _check_brute(a, per, side)
 
 
 # -- particles that moved: wider search radii, overflowing rows ----------------------------
@@ -245,7 +276,7 @@ def test_half_list_after_moves_of_several_cells(periodic, shift):
         np.testing.assert_allclose(f.T, f_ref, rtol=1e-9, atol=1e-9 * np.abs(f_ref).max())
 
 
-def test_kick_widens_the_search_radii_without_a_resort():
+def test_kick_widens_the_search_radii_without_a_resort(kernels):
     # a few particles kicked by more than skin / 2 but less than the re-sort
     # shift: the list is rebuilt in the old cell order, their cells searched
     # further (search_radii), and the forces are the brute force's
@@ -274,7 +305,7 @@ def test_kick_widens_the_search_radii_without_a_resort():
     assert _stage(s).sorts == sorts + 1
 
 
-def test_rows_overflowing_their_capacity_are_filled_again():
+def test_rows_overflowing_their_capacity_are_filled_again(kernels):
     # a sudden compression (x 0.85 about the centre of a dense cluster, each
     # particle moved less than the re-sort shift) after a first build: the
     # rows grow past the capacities the last list gave them, the re-fill
@@ -302,7 +333,7 @@ def test_rows_overflowing_their_capacity_are_filled_again():
 
 @pytest.mark.parametrize("periodic", [None, (True, True, False)])
 @pytest.mark.parametrize("method", ["verlet", "symplectic_euler", "rk4"])
-def test_nan_position_gives_an_instability_error_at_one_step(periodic, method):
+def test_nan_position_gives_an_instability_error_at_one_step(periodic, method, kernels):
     lo, side = np.array([-1.0, 0.0, 0.0]), np.array([7.0, 7.5, 8.0])
     x = _liquid(4, side / 4, lo, 0.2, 31)
     v = np.random.default_rng(31).normal(0.0, 0.3, x.shape)
