@@ -161,6 +161,21 @@ def test_one_particle_far_outside_on_free_axes(kernels):
     _check_brute(s)
 
 
+def test_extent_that_overflows_on_a_free_axis(kernels):
+    # two particles at +-1e308: the extent is inf (one slab on that axis),
+    # their separations overflow to inf, and they feel no force
+    x = _liquid(3, 1.15, (0.3, -0.2, 0.1), 0.1, 10)
+    y = np.vstack([x, [[1e308, 0.0, 0.0]], [[-1e308, 0.0, 0.0]]])
+    s = _scene(y)
+    f_ref, e_ref = lj_brute(x, (False,) * 3, np.zeros(3), EPS, SIG, RC)
+    np.testing.assert_allclose(s.f[:-2], f_ref, rtol=1e-10, atol=1e-10 * np.abs(f_ref).max())
+    assert not s.f[-2:].any()
+    assert s.energy().potential == pytest.approx(e_ref, rel=1e-11)
+    assert _stage(s).nl.half
+    s.step(0.002, 5, method="verlet")
+    assert np.isfinite(s.x).all()
+
+
 # -- boxes ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("periodic", [(True, False, True), (False, True, False),
