@@ -9,6 +9,7 @@ takes the half list; each test asserts it (``st.nl.half``).  The values
 """
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -113,6 +114,25 @@ def test_two_particles_exactly_at_the_cutoff_and_across_the_boundary(kernels):
     s6 = (SIG / r) ** 6
     assert f[2, 0] == pytest.approx(24 * EPS * s6 * (2 * s6 - 1) / r, rel=1e-12)
     assert e_ref == pytest.approx(2 * 4 * EPS * (s6 * s6 - s6), rel=1e-12)
+
+
+def test_two_particles_approaching_across_the_boundary(kernels):
+    # exactly 2 particles, exactly at the cutoff through the x boundary of
+    # [0, 8), approaching: no force at first, then the brute force's as the
+    # pair comes in (rebuilds of a list of one pair)
+    lo, hi = np.zeros(3), np.full(3, 8.0)
+    per = (True, True, True)
+    s = _scene([[1.0, 2.0, 3.0], [6.5, 2.0, 3.0]], [[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]],
+               lo, hi, per)
+    assert not s.f.any() and s.energy().potential == 0.0
+    assert _stage(s).nl.ptr.tolist() == [0, 1, 1]  # listed (within the skin), once
+    s.step(0.01, 40, method="verlet")
+    assert s.x[0, 0] < 1.0 and s.x[1, 0] > 6.5  # they moved towards each other
+    f_ref, _ = _check_brute(s, per, hi - lo)
+    # about 2.1 apart (beyond r_min = 2^(1/6) sigma): 0 is pulled towards its
+    # partner's image at -x; and each pair is computed once
+    r = 8.0 - (s.x[1, 0] - s.x[0, 0])
+    assert 2 ** (1 / 6) * SIG < r < RC and f_ref[0, 0] < 0 and s.f[0, 0] == -s.f[1, 0]
 
 
 # -- all in one cell, one far away, nearly flat clusters ---------------------------------
@@ -365,6 +385,27 @@ def test_nan_position_gives_an_instability_error_at_one_step(periodic, method, k
     assert s.t == t1
     assert np.array_equal(s.x, y, equal_nan=True) and np.array_equal(s.v, v1)
     assert math.isnan(s.energy().potential)
+
+
+@pytest.mark.parametrize("method", ["verlet", "rk4"])
+def test_position_overflowing_mid_run_gives_an_instability_error(method, kernels):
+    # a particle at 1.7e308 m/s: finite for ten steps of 0.1 s, then its
+    # position overflows to inf inside the run; the call raises and the scene
+    # is back at the step it started from (x, v, t of one step)
+    x = _liquid(4, 1.15, (0.0, 0.5, -0.5), 0.1, 37)
+    v = np.random.default_rng(37).normal(0.0, 0.2, x.shape)
+    s = _scene(x, v)
+    s.step(0.001, 10, method=method)
+    assert _stage(s).nl.half
+    w = s.v.copy()
+    w[5] = [1.7e308, 0.0, 0.0]
+    s.v = w
+    x1, t1 = s.x.copy(), s.t
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # whatever it says about dt
+        with pytest.raises(fp.InstabilityError):
+            s.step(0.1, 30, method=method)
+    assert s.t == t1 and np.array_equal(s.x, x1) and np.array_equal(s.v, w)
 
 
 # -- trajectories: the full list's bits, any thread count ----------------------------------
