@@ -410,19 +410,21 @@ def test_position_overflowing_mid_run_gives_an_instability_error(method, kernels
 
 # -- trajectories: the full list's bits, any thread count ----------------------------------
 
+#: x barely longer than 2 (RC + SKIN)
+GAS_SIDE = np.array([2 * (RC + SKIN) * 1.001, 6.9, 7.3])
+
+
 def _gas(periodic, seed=41):
     # a hot gas in a box barely larger than 2 (RC + SKIN) on periodic axes:
     # many rebuilds and re-sorts in a few hundred steps
-    side = np.array([2 * (RC + SKIN) * 1.001, 6.9, 7.3])
     lo = np.array([0.5, -3.0, 1.0])
-    x = _liquid(4, side / 4, lo, 0.1, seed)
+    x = _liquid(4, GAS_SIDE / 4, lo, 0.1, seed)
     v = np.random.default_rng(seed).normal(0.0, 2.5, x.shape)
-    return _scene(x, v, lo, lo + side, periodic)
+    return _scene(x, v, lo, lo + GAS_SIDE, periodic)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("periodic", [(True, False, True), (True, True, True)])
-def test_trajectory_same_bits_as_the_full_list(periodic):
+def test_trajectory_same_bits_as_the_full_list(periodic, kernels):
     a, b = _gas(periodic), _gas(periodic)
     sa, sb = _stage(a), _stage(b)
     _full_list(sb)
@@ -439,26 +441,22 @@ def test_trajectory_same_bits_as_the_full_list(periodic):
     assert sa.builds > 10 and sa.sorts > 3
     assert (sa.builds, sa.sorts) == (sb.builds, sb.sorts)
     assert a.energy().potential == b.energy().potential
-    _check_brute(a, periodic, _gas_side())
+    _check_brute(a, periodic, GAS_SIDE)
 
 
-def _gas_side():
-    return np.array([2 * (RC + SKIN) * 1.001, 6.9, 7.3])
-
-
-@pytest.mark.slow
 def test_trajectory_independent_of_the_thread_count(monkeypatch):
     monkeypatch.setattr(_jit, "FORCE", "parallel")
     old = fp.get_threads()
     out = []
     try:
-        for threads in (1, 2):
-            fp.set_threads(threads)
+        for threads in ((1, 1), (2, 2), (1, 2)):  # the last: 2 threads from step 150 on
             s = _gas((True, False, True), seed=43)
-            s.step(0.002, 300, method="verlet")
+            for leg in threads:
+                fp.set_threads(leg)
+                s.step(0.002, 150, method="verlet")
             st = _stage(s)
             assert st.nl.half and st.builds > 10 and st.sorts > 3
             out.append((s.x.tobytes(), s.v.tobytes(), s.energy().potential))
     finally:
         fp.set_threads(old)
-    assert out[0] == out[1]
+    assert out[0] == out[1] == out[2]
