@@ -312,13 +312,13 @@ def test_half_list_after_moves_of_several_cells(periodic, shift):
 
 
 def test_kick_widens_the_search_radii_without_a_resort(kernels):
-    # a few particles kicked by more than skin / 2 but less than the re-sort
+    # half the particles kicked by more than skin / 2 but less than the re-sort
     # shift: the list is rebuilt in the old cell order, their cells searched
     # further (search_radii), and the forces are the brute force's
     per = (True, False, True)
     lo = np.array([0.0, -1.0, 2.0])
-    side = np.array([8.0, 8.0, 8.0])
-    x = _liquid(6, side / 6, lo, 0.15, 17)
+    side = np.array([12.0, 12.0, 12.0])
+    x = _liquid(9, side / 9, lo, 0.15, 17)
     s = _scene(x, lo=lo, hi=lo + side, periodic=per)
     _check_brute(s, per, side)
     st = _stage(s)
@@ -327,7 +327,8 @@ def test_kick_widens_the_search_radii_without_a_resort(kernels):
     move = 0.9 * REORDER_SHIFT * st.cell
     assert move > 0.5 * SKIN
     y = s.x.copy()
-    y[[3, 50, 120, 200]] += move * np.array([1.0, -1.0, 1.0]) / math.sqrt(3)
+    d = np.random.default_rng(5).normal(size=y.shape)
+    y[::2] += move * (d / np.linalg.norm(d, axis=1)[:, None])[::2]
     s.x = y
     _check_brute(s, per, side)
     st = _stage(s)
