@@ -19,7 +19,7 @@ from fastparticles import _jit
 from fastparticles.kernels import neighbors as nb
 from fastparticles.kernels import pairs as kp
 
-from test_interactions import lattice, lj_brute, separations
+from test_interactions import lattice, lj_brute
 
 EPS, SIG, RC, SKIN = 0.85, 1.1, 2.5, 0.3
 
