@@ -17,13 +17,12 @@ import math
 import numpy as np
 
 from .forces import bind_stages
-from .kernels import adaptive_loop as kadapt
 from .kernels import cells as kcells
 from .kernels import collisions as kc
 from .kernels import forces as kf
 from .kernels import fused as kfused
 from .kernels import guard as kguard
-from .kernels import stepping as kstep
+from . import plan_compiled as _compiled
 from .plan_view import PlanView
 from .planes import PlaneSet as _Planes
 
@@ -339,48 +338,30 @@ class Plan:
         elif self.wrap is not None:
             self._wrap(xs, *self.wrap)
 
-    def compiled_chunk(self, spec, work, xs, vs, f, dt):
+    def compiled_chunk(self, spec, work, xs, vs, f, dt, nodes=None):
         """A runner of whole chunks of fixed steps in one compiled call
         (``kernels.stepping``), or None where this scene does not qualify
         (then the method steps from Python).
 
-        Qualifies: :data:`COMPILED`, every force in the one-pass kernel
-        (gravity, drag, springs), no sphere radii and no periodic wrap; pins
-        and planes are taken inside.  ``spec`` is the method's
-        ``(kind, A, b, used, symplectic, drift)`` (``stepping.TABLEAU``,
-        ``UPDATE`` or ``VERLET``; ``drift`` [s] the contact drift);
-        ``work`` its work arrays.  The runner ``run(steps, fresh)`` takes
-        ``steps`` steps and returns Verlet's reuse flag (``fresh`` in).
-        An adaptive method's spec (``kernels.adaptive_loop.ADAPTIVE``) gets
-        that module's runner (``dt``: the call's span; planes are its
-        contact events, as :meth:`contacts` gives them).
+        Qualifies (``plan_compiled``): :data:`COMPILED`, forces among
+        gravity, drag, springs and force fields, no sphere radii and no
+        periodic wrap; pins and planes are taken inside.  ``spec`` is the
+        method's ``(kind, A, b, used, symplectic, drift)``
+        (``stepping.TABLEAU``, ``UPDATE`` or ``VERLET``; ``drift`` [s] the
+        contact drift); ``work`` its work arrays; ``nodes`` its tableau's
+        ``c`` (the stage times force fields see).  The runner ``run(steps,
+        fresh, t0, first)`` takes ``steps`` steps from step ``first`` of a
+        call that started at ``t0`` and returns Verlet's reuse flag
+        (``fresh`` in).  An adaptive method's spec
+        (``kernels.adaptive_loop.ADAPTIVE``) gets that module's runner
+        (``dt``: the call's span; planes are its contact events, as
+        :meth:`contacts` gives them).
         """
-        if not (COMPILED and self.one_pass) or self.radius is not None or self.wrap is not None:
+        if not COMPILED:
             return None
-        drift = spec[5]
-        ty = self.dtype.type
-        pins = self.pins if self.pins is not None else np.zeros(0, np.int64)
-        staged = self._one_pass is None  # the plan's own choice (STAGED_SPRINGS)
-        sp = self.springs
-        csr = self._csr if not staged else (sp.ptr, sp.other, sp.rest_inc, sp.cls, sp.ks_t,
-                                            sp.kd_t)
-        arrays = self._staged_arrays(staged, csr[1].dtype)
-        scene = (self.mass, self.inv_mass, self.grav_drag_record, csr,
-                 pins.astype(np.int64), self.planes_record, self.v_rest(dt), staged, arrays)
-        par = kstep.copies(self.n, sp.count if sp is not None else 0)
-        if spec[0] == kadapt.ADAPTIVE:  # planes: contact events (Plan.contacts)
-            return kadapt.runner(spec, work, par, scene, xs, vs, f, self.planes is not None)
-        reuse = not (self.velocity_dependent or self.planes is not None)
-        return kstep.runner(spec, work, par, scene, xs, vs, f, ty(dt), ty(drift * dt), reuse)
-
-    def _staged_arrays(self, staged, idx):
-        # The staged derivative's arrays where it runs; else empty ones of
-        # the same types (fs alone is (3, M): not made where it is not used).
-        sp = self.springs
-        if staged:
-            return (sp.a, sp.b, sp.ks, sp.kd, sp.rest, sp.fs, sp.ptr, sp.spring, sp.sign)
-        i, z = np.zeros(0, idx), np.zeros(0, self.dtype)
-        return (i, i, z, z, z, np.zeros((3, 0), self.dtype), np.zeros(1, np.int64), i, z)
+        one = self._one_pass is not None
+        return _compiled.runner(self, not one, self._csr if one else None, spec, work, xs, vs,
+                                f, dt, nodes)
 
     def contacts(self):
         """The planes for contact events (:class:`Contacts`), or None (also

@@ -2,8 +2,8 @@
 Runge-Kutta pair (``rk45``, ``dop853``) up to the next stop in one call.
 
 For the scenes of ``kernels.stepping`` (the one-pass or staged spring
-derivative: gravity, drag, springs, pins, point planes; no force field,
-nothing that reads t), :func:`adaptive_chunk` runs what
+derivative: gravity, drag, springs, pins, point planes; force fields, ``ff``,
+at the stage times ``t + c_i h`` of the Python loop), :func:`adaptive_chunk` runs what
 ``methods.adaptive_run.AdaptiveRun.one_step`` does per step, with no Python per stage
 or per step: the stages (``stepping._combine`` and ``stepping._stage``, the
 kernels and arguments of ``system.rhs``), the method's error norm
@@ -22,13 +22,18 @@ bits, step counts and errors.
 
 The loop stops at ``t_end`` or after ``max_acc`` accepted steps (the caller's
 guard check or ``max_steps``), or at a failure; ``xs, vs`` then hold the last
-accepted step.
+accepted step.  A force field that raises ends it at once: ``prog`` then
+holds ``(t, h_next, accepted)`` of the last accepted step, and the runner
+puts that step into ``xs, vs`` (the Python loop's state after the raise).
+With force fields the loop is compiled without the disk cache
+(``stepping.uncached``).
 """
 
 import numpy as np
 
 from .._jit import jit
 from . import rk as _krk
+from . import stepping as _kstep
 from .stepping import _combine, _copy_rows, _pins, _stage
 
 #: The kind code of this loop in a method's compiled spec (``kernels.stepping``
@@ -50,9 +55,10 @@ _EPS16 = 16 * np.finfo(np.float64).eps
 
 
 @jit
-def _attempt(par, scene, f, y0, y, y1, k, A, s, hh, h, norm, e5, e3, est, rtol, atol):
-    """Stages 2..s of a step of ``h`` from ``y0`` (the last one at ``y1``,
-    the step's end) and its error norm, as ``AdaptiveRun.stages``."""
+def _attempt(par, scene, f, y0, y, y1, k, A, s, hh, h, norm, e5, e3, est, rtol, atol, t, ff, c):
+    """Stages 2..s of a step of ``h`` from ``y0`` at ``t`` (the last one at
+    ``y1``, the step's end; stage i at ``t + c[i] h``) and its error norm,
+    as ``AdaptiveRun.stages``."""
     y0f = y0.reshape(-1)
     yf = y.reshape(-1)
     y1f = y1.reshape(-1)
@@ -61,10 +67,10 @@ def _attempt(par, scene, f, y0, y, y1, k, A, s, hh, h, norm, e5, e3, est, rtol, 
     for i in range(1, s):
         if i == last:
             _combine(par, y0f, hh, kf, A[i], i, y1f)
-            _stage(par, y1, k, i, scene, f)
+            _stage(par, y1, k, i, t + c[i] * h, scene, ff, f)
         else:
             _combine(par, y0f, hh, kf, A[i], i, yf)
-            _stage(par, y, k, i, scene, f)
+            _stage(par, y, k, i, t + c[i] * h, scene, ff, f)
     if norm == NORM_RMS:
         return _krk.error_norm(y0f, y1f, kf, e5, h, rtol, atol, est[0])
     return _krk.error_norm_53(y0f, y1f, kf, e5, e3, h, rtol, atol, est[0], est[1])
@@ -100,7 +106,7 @@ def _accept(y0, y1, k, s):
 
 
 @jit
-def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
+def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf, t, ff):
     """``AdaptiveRun.commit`` with planes: ``y1`` into the state, the contacts
     (``contacts.contact_apply``), then ``restart``: the pins, the state
     packed into ``y0`` and its derivative into ``k[0]``.  Returns whether
@@ -111,7 +117,7 @@ def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
     _pins(vs, scene)
     _copy_rows(xs, y0, 0)
     _copy_rows(vs, y0, 3)
-    _stage(par, y0, k, 0, scene, f)
+    _stage(par, y0, k, 0, t, scene, ff, f)
     k0 = k[0].reshape(-1)
     for i in range(k0.shape[0]):
         if not np.isfinite(k0[i]):
@@ -121,7 +127,7 @@ def _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
 
 @jit
 def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, lim, t, t_end,
-              h, rtol, atol, contacts):
+              h, rtol, atol, contacts, ff, c):
     """``AdaptiveRun.attempt`` (with ``last`` and ``min_h`` of ``one_step``): steps
     from ``t`` tried until one is accepted.  Returns ``(status, h, last,
     err, failed, h_base, tries, rejected, nfev)``; ``lim``: (max_reject,
@@ -144,7 +150,7 @@ def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, 
         tries += 1
         hbuf[0] = h
         err = _attempt(par, scene, f, y0, y, y1, k, A, s, hbuf[0], h, norm, e5, e3, est,
-                       rtol, atol)
+                       rtol, atol, t, ff, c)
         nfev += s - 1
         if err <= 1.0:
             if not contacts:
@@ -175,7 +181,7 @@ def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, 
 
 @jit
 def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl,
-                   lim, contacts, cbuf, t, t_end, h, rtol, atol, max_acc):
+                   lim, contacts, cbuf, t, t_end, h, rtol, atol, max_acc, ff, c, prog):
     """Accepted steps from ``t`` [s] (``y0``, ``k[0]``: the state and its
     derivative there) towards ``t_end``, proposing ``h`` [s] first.
 
@@ -186,7 +192,10 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
     weights (e3 unused by ``NORM_RMS``); est (2, B) float64; ``ctrl`` float64
     ``(safety, fac_min, fac_max, exponent)``; ``lim`` ``(max_reject,
     max_cuts)``; ``contacts``: the scene's planes are contact events (then
-    ``cbuf`` (8,) in the dtype is ``contact_apply``'s work array).
+    ``cbuf`` (8,) in the dtype is ``contact_apply``'s work array); ``ff``
+    the force fields (``stepping.field_adder``, None: none), ``c`` (S,)
+    float64 the nodes; ``prog`` (3,) float64: ``(t, h_next, accepted)``
+    after each accepted step.
 
     Returns ``(status, t, h, h_next, accepted, rejected, nfev, tries)``:
     the time of the last accepted step, the step in play (at a failure, the
@@ -200,7 +209,7 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
         h_prop = h
         status, h, last, err, failed, h_base, tries, r, n = _try_step(
             par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, lim, t, t_end,
-            h, rtol, atol, contacts)
+            h, rtol, atol, contacts, ff, c)
         rej += r
         nfev += n
         if status != DONE:
@@ -208,9 +217,12 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
         acc += 1
         t = t_end if last else t + h
         h_next = _next_step(h_base, h, h_prop, last, err, failed, ctrl)
+        prog[0] = t
+        prog[1] = h_next
+        prog[2] = acc
         if contacts:
             nfev += 1
-            if not _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf):
+            if not _commit_contacts(par, scene, xs, vs, f, y0, y1, k, h, rtol, atol, cbuf, t, ff):
                 status = NONFINITE
                 break
         else:
@@ -224,21 +236,41 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
     return status, t, h, h_next, acc, rej, nfev, tries
 
 
-def runner(spec, work, par, scene, xs, vs, f, contacts):
+#: The loop with force fields (``stepping.uncached`` copies).
+FIELDS = _kstep.uncached(("_attempt", "_commit_contacts", "_try_step", "adaptive_chunk"),
+                         globals(), {"_stage": _kstep.FIELDS["_stage"]})
+
+
+def runner(spec, work, par, scene, xs, vs, f, contacts, ff=None, c=None):
     """``run(t, t_end, h, rtol, atol, max_acc) -> adaptive_chunk's tuple`` on
     these arrays (``Plan.compiled_chunk`` builds it once per call of the
     method's driver).  ``spec``: ``(ADAPTIVE, A, (norm, e5, e3, ctrl,
     max_reject, max_cuts), s, None, drift)``; ``work``: ``(y0, y, y1, k,
-    est)``; ``contacts``: the scene's planes are contact events."""
+    est)``; ``contacts``: the scene's planes are contact events; ``ff`` the
+    force fields (None: none) and ``c`` (S,) the nodes.  ``run.done()``:
+    ``(t, h_next, accepted)`` of the last accepted step of the last call
+    (``accepted`` 0: none); after an exception the runner has put that step
+    into ``xs, vs``."""
     _, A, est_spec, s, _, _ = spec
     norm, e5, e3, ctrl, max_reject, max_cuts = est_spec
     y0, y, y1, k, est = work
     hbuf = np.zeros(1, y0.dtype)
     cbuf = np.zeros(8, y0.dtype)
+    prog = np.zeros(3)
     lim = (int(max_reject), int(max_cuts))
+    c = np.zeros(s) if c is None else np.ascontiguousarray(c, np.float64)
+    loop = FIELDS["adaptive_chunk"] if ff is not None else adaptive_chunk
 
     def run(t, t_end, h, rtol, atol, max_acc):
-        return adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3,
-                              est, ctrl, lim, bool(contacts), cbuf, float(t), float(t_end),
-                              float(h), float(rtol), float(atol), int(max_acc))
+        prog[:] = (t, h, 0)
+        try:
+            return loop(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl,
+                        lim, bool(contacts), cbuf, float(t), float(t_end), float(h), float(rtol),
+                        float(atol), int(max_acc), ff, c, prog)
+        except BaseException:
+            if not contacts:  # y0: the last accepted step (the call's start at first)
+                _copy_rows(y0[:3], xs, 0)
+                _copy_rows(y0[3:], vs, 0)
+            raise
+    run.done = lambda: (float(prog[0]), float(prog[1]), int(prog[2]))
     return run

@@ -59,8 +59,18 @@ class AdaptiveRun:
         # is seen between them.  The bits do not depend on the split.
         c = (guard.chunk(c) if guard is not None else
              min(c, max(1, base.COMPILED_WORK // max(self.system.n, 1))))
-        status, t, h, h_next, acc, rej, nfev, tries = run(self.t, self.t_end, h, self.rtol,
-                                                          self.atol, c)
+        try:
+            status, t, h, h_next, acc, rej, nfev, tries = run(self.t, self.t_end, h, self.rtol,
+                                                              self.atol, c)
+        except BaseException:
+            # A force field raised inside: the runner left x and v at the
+            # last accepted step; its t and h as commit leaves them.
+            t, h_next, acc = run.done()
+            if acc:
+                self.accepted += acc
+                self.t = self.state.t = t
+                self.state.h = h_next
+            raise
         self.accepted += acc
         self.rejected += rej
         self.nfev += nfev

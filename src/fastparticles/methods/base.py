@@ -109,7 +109,9 @@ class ParticleSystem:
         if got is None:
             return None
         spec, work = got
-        return self.plan.compiled_chunk(spec, work, state.xs, state.vs, self.f, dt)
+        # The tableau's nodes: the stage times a force field sees.
+        nodes = getattr(method, "c", None)
+        return self.plan.compiled_chunk(spec, work, state.xs, state.vs, self.f, dt, nodes)
 
     def contacts(self):
         return self.plan.contacts()
@@ -275,8 +277,13 @@ class Method:
                 system.before_step(state)
                 self._free_chunk(system, state, dt, c, t0, done, guard)
             elif run is not None:
-                # No user code runs inside, so nothing can raise mid-chunk.
-                self.set_compiled_flag(state, run(c, self.compiled_flag(state)))
+                try:
+                    self.set_compiled_flag(state, run(c, self.compiled_flag(state), t0, done))
+                except BaseException:
+                    # A force field raised inside: x and v are those of the
+                    # chunk's last whole step (as on the Python path); t too.
+                    state.t = t0 + (done + run.done()) * dt
+                    raise
             else:
                 for i in range(done, done + c):
                     step(system, state, t0 + i * dt, dt)
