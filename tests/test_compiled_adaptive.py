@@ -4,8 +4,8 @@ rejected steps, derivative evaluations and bits of x, v, t and the step size
 as the Python-driven loop (``plan.COMPILED = False``), on a pinned cloth and
 a field-free drag projectile in both dtypes, at tolerances other than the
 defaults, and the same with planes (contact events); the guard's checks,
-restores and messages, and the failures of the loop, unchanged; scenes with a
-force field keep the Python loop."""
+restores and messages, and the failures of the loop, unchanged; scenes with
+pair forces keep the Python loop."""
 
 import numba
 import numpy as np
@@ -147,8 +147,8 @@ def _push(x, v, t):
 
 
 def test_no_python_step_where_compiled(monkeypatch):
-    """The compiled path runs no ``AdaptiveRun.one_step``, planes too; with a force
-    field the Python loop runs."""
+    """The compiled path runs no ``AdaptiveRun.one_step``, planes and force
+    fields too; with a pair force the Python loop runs."""
     calls = []
     orig = AdaptiveRun.one_step
 
@@ -166,6 +166,9 @@ def test_no_python_step_where_compiled(monkeypatch):
     s = _cloth()
     s.add(fp.ForceField(numba.njit(_push)))
     s.run(0.02, method="rk45", rtol=1e-5, atol=1e-8)
+    assert calls == []  # force fields compile too (tests/test_compiled_fields.py)
+    s.add(fp.LennardJones(epsilon=0.01, sigma=0.02, cutoff=0.05))
+    s.run(0.03, method="rk45", rtol=1e-5, atol=1e-8)
     assert len(calls) > 0
 
 

@@ -146,7 +146,9 @@ def test_only_qualifying_scenes_compile(monkeypatch):
     assert _runner(_cloth(), "verlet") is not None
     field = _cloth()
     field.add(fp.ForceField(_push))
-    assert _runner(field, "rk4") is None  # the derivative is not the one-pass kernel
+    assert _runner(field, "rk4") is not None  # fields: tests/test_compiled_fields.py
+    field.add(fp.LennardJones(epsilon=0.01, sigma=0.02, cutoff=0.05))
+    assert _runner(field, "rk4") is None  # pair forces step from Python
     assert _runner(_cloth(), "pefrl") is None  # no compiled loop for it
     monkeypatch.setattr(fplan, "COMPILED", False)
     assert _runner(_cloth(), "rk4") is None

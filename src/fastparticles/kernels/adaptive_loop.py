@@ -181,7 +181,7 @@ def _try_step(par, scene, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl, 
 
 @jit
 def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl,
-                   lim, contacts, cbuf, t, t_end, h, rtol, atol, max_acc, ff, c, prog):
+                   lim, contacts, cbuf, ff, c, prog, t, t_end, h, rtol, atol, max_acc):
     """Accepted steps from ``t`` [s] (``y0``, ``k[0]``: the state and its
     derivative there) towards ``t_end``, proposing ``h`` [s] first.
 
@@ -259,14 +259,15 @@ def runner(spec, work, par, scene, xs, vs, f, contacts, ff=None, c=None):
     prog = np.zeros(3)
     lim = (int(max_reject), int(max_cuts))
     c = np.zeros(s) if c is None else np.ascontiguousarray(c, np.float64)
-    loop = FIELDS["adaptive_chunk"] if ff is not None else adaptive_chunk
+    fields = FIELDS["adaptive_chunk"] if ff is not None else None
 
     def run(t, t_end, h, rtol, atol, max_acc):
         prog[:] = (t, h, 0)
+        loop = fields if fields is not None else adaptive_chunk  # monkeypatchable
         try:
             return loop(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3, est, ctrl,
-                        lim, bool(contacts), cbuf, float(t), float(t_end), float(h), float(rtol),
-                        float(atol), int(max_acc), ff, c, prog)
+                        lim, bool(contacts), cbuf, ff, c, prog, float(t), float(t_end), float(h),
+                        float(rtol), float(atol), int(max_acc))
         except BaseException:
             if not contacts:  # y0: the last accepted step (the call's start at first)
                 _copy_rows(y0[:3], xs, 0)
