@@ -83,8 +83,8 @@ def _field_scene(n=1000):
 def test_field_compiled(benchmark, monkeypatch, path, method):
     """Compiled chunks with a force field (``stepping.FIELDS``,
     ``adaptive_loop.FIELDS``) against the Python-driven steps: 1e3
-    particles, one field and gravity; rk4 200 steps of 2e-3 s, dop853 0.4 s
-    at rtol = 1e-8, atol = 1e-10, from the same start each round."""
+    particles, one field and gravity; rk4 200 steps of 2e-3 s, dop853 4 s
+    at rtol = 1e-11, atol = 1e-13, from the same start each round."""
     from fastparticles.scene import state_of
 
     monkeypatch.setattr(fplan, "COMPILED", path == "compiled")
@@ -99,10 +99,10 @@ def test_field_compiled(benchmark, monkeypatch, path, method):
             s.step(2e-3, n=200, method=method)
             steps.append(200)
         else:
-            steps.append(s.run(0.4, method=method, rtol=1e-8, atol=1e-10).steps)
+            steps.append(s.run(4.0, method=method, rtol=1e-11, atol=1e-13).steps)
 
     run()
     run_bench(benchmark, run, particles=s.n, steps=steps[0], rounds=5,
               info=dict(scene="field + gravity", path=f"{path} steps", method=method,
-                        dtype=np.dtype(np.float64).name))
+                        steps=steps[0], dtype=np.dtype(np.float64).name))
     assert len(set(steps)) == 1  # every round took the same steps
