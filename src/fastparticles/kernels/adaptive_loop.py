@@ -238,7 +238,8 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
 
 #: The loop with force fields (``stepping.uncached`` copies).
 FIELDS = _kstep.uncached(("_attempt", "_commit_contacts", "_try_step", "adaptive_chunk"),
-                         globals(), {"_stage": _kstep.FIELDS["_stage"]})
+                         globals(), {"_stage": _kstep.FIELDS["_stage"]},
+                         inline=("_attempt", "_commit_contacts", "_try_step"))
 
 
 def runner(spec, work, par, scene, xs, vs, f, contacts, ff=None, c=None):

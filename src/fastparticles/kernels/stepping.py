@@ -328,16 +328,19 @@ def verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp, h, scene, d
     return fresh
 
 
-def uncached(names, space, extra=None):
+def uncached(names, space, extra=None, inline=()):
     """Copies of the jitted functions ``names`` of the module namespace
     ``space`` compiled without Numba's disk cache, calling each other (and
     ``extra``: name -> dispatcher) where the originals call the cached ones:
-    for the loops that take a user's function.  Returns the copies' namespace."""
+    for the loops that take a user's function.  Those named in ``inline``
+    are inlined into their callers (``inline="always"``): each compiled
+    function links every kernel it calls, about a second per layer.
+    Returns the copies' namespace."""
     g = dict(space)
     g.update(extra or {})
-    opts = dict(OPTIONS, cache=False)
     for name in names:
         py = space[name].py_func
+        opts = dict(OPTIONS, cache=False, **({"inline": "always"} if name in inline else {}))
         g[name] = numba.njit(**opts)(types.FunctionType(py.__code__, g, py.__name__,
                                                         py.__defaults__, py.__closure__))
     return g
@@ -345,7 +348,7 @@ def uncached(names, space, extra=None):
 
 #: The loops with force fields (:func:`uncached` copies; see the module's notes).
 FIELDS = uncached(("_field_stages", "_derivative", "_stage", "tableau_chunk", "update_chunk",
-                   "verlet_chunk"), globals())
+                   "verlet_chunk"), globals(), inline=("_field_stages", "_derivative", "_stage"))
 
 
 @functools.lru_cache(maxsize=64)
