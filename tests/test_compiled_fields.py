@@ -130,7 +130,7 @@ def test_fixed_step_same_bits_as_python(monkeypatch, method, scene, dtype):
 
 #: (rtol, atol) per method and dtype size: several guard chunks per call.
 TOL = {("rk45", 8): (2e-9, 3e-12), ("dop853", 8): (4e-12, 5e-15),
-       ("rk45", 4): (2e-5, 3e-7), ("dop853", 4): (3e-6, 4e-8)}
+       ("rk45", 4): (1e-6, 1e-8), ("dop853", 4): (1e-6, 1e-8)}
 
 
 def _adaptive(build, method, compiled, monkeypatch, span=0.61):

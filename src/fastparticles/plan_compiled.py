@@ -15,6 +15,7 @@ import numpy as np
 from .forces import FieldsStage
 from .kernels import adaptive_loop as kadapt
 from .kernels import stepping as kstep
+from .kernels import userfn as kuserfn
 
 #: Stage order of the forces the loops run (``forces.KINDS``' order).
 _ORDER = {"gravity": 0, "drag": 1, "springs": 2}
@@ -56,7 +57,7 @@ def runner(plan, staged, csr, spec, work, xs, vs, f, dt, nodes):
     scene = (plan.mass, plan.inv_mass, plan.grav_drag_record, csr, pins.astype(np.int64),
              plan.planes_record, plan.v_rest(dt), staged and not fns, arrays, present)
     par = kstep.copies(plan.n, sp.count if sp is not None else 0)
-    ff = kstep.field_adder(fns, par[-1]) if fns else None
+    ff = kuserfn.field_adder(fns, par[-1]) if fns else None
     c = None if nodes is None else np.array(nodes, np.float64)
     if spec[0] == kadapt.ADAPTIVE:  # planes: contact events (Plan.contacts)
         return kadapt.runner(spec, work, par, scene, xs, vs, f, plan.planes is not None, ff, c)

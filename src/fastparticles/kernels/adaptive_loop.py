@@ -26,7 +26,7 @@ accepted step.  A force field that raises ends it at once: ``prog`` then
 holds ``(t, h_next, accepted)`` of the last accepted step, and the runner
 puts that step into ``xs, vs`` (the Python loop's state after the raise).
 With force fields the loop is compiled without the disk cache
-(``stepping.uncached``).
+(``userfn.uncached``).
 """
 
 import numpy as np
@@ -35,6 +35,7 @@ from .._jit import jit
 from . import rk as _krk
 from . import stepping as _kstep
 from .stepping import _combine, _copy_rows, _pins, _stage
+from .userfn import uncached
 
 #: The kind code of this loop in a method's compiled spec (``kernels.stepping``
 #: has 0..2).
@@ -193,7 +194,7 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
     ``(safety, fac_min, fac_max, exponent)``; ``lim`` ``(max_reject,
     max_cuts)``; ``contacts``: the scene's planes are contact events (then
     ``cbuf`` (8,) in the dtype is ``contact_apply``'s work array); ``ff``
-    the force fields (``stepping.field_adder``, None: none), ``c`` (S,)
+    the force fields (``userfn.field_adder``, None: none), ``c`` (S,)
     float64 the nodes; ``prog`` (3,) float64: ``(t, h_next, accepted)``
     after each accepted step.
 
@@ -236,8 +237,8 @@ def adaptive_chunk(par, scene, xs, vs, f, y0, y, y1, k, A, s, hbuf, norm, e5, e3
     return status, t, h, h_next, acc, rej, nfev, tries
 
 
-#: The loop with force fields (``stepping.uncached`` copies).
-FIELDS = _kstep.uncached(("_attempt", "_commit_contacts", "_try_step", "adaptive_chunk"),
+#: The loop with force fields (``userfn.uncached`` copies).
+FIELDS = uncached(("_attempt", "_commit_contacts", "_try_step", "adaptive_chunk"),
                          globals(), {"_stage": _kstep.FIELDS["_stage"]},
                          inline=("_attempt", "_commit_contacts", "_try_step"))
 

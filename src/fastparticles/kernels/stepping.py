@@ -34,18 +34,15 @@ of them (each step writes them only after its last force evaluation), as
 the Python path leaves them.
 """
 
-import functools
-import types
-
-import numba
 import numpy as np
 
-from .._jit import OPTIONS, jit, prange, twin
+from .._jit import jit, prange, twin
 from . import collisions as _kc
 from . import forces as _kf
 from . import fused as _kfused
 from . import rk as _krk
 from ._lanes import csr_gather, drag_lane, scale3, weight
+from .userfn import uncached
 
 #: Kind codes of the loops (the method object names its kind).
 TABLEAU = 0
@@ -328,54 +325,9 @@ def verlet_chunk(par, steps, fresh, reuse, xs, vs, f, a, x1, vh, vp, h, scene, d
     return fresh
 
 
-def uncached(names, space, extra=None, inline=()):
-    """Copies of the jitted functions ``names`` of the module namespace
-    ``space`` compiled without Numba's disk cache, calling each other (and
-    ``extra``: name -> dispatcher) where the originals call the cached ones:
-    for the loops that take a user's function.  Those named in ``inline``
-    are inlined into their callers (``inline="always"``): each compiled
-    function links every kernel it calls, about a second per layer.
-    Returns the copies' namespace."""
-    g = dict(space)
-    g.update(extra or {})
-    for name in names:
-        py = space[name].py_func
-        opts = dict(OPTIONS, cache=False, **({"inline": "always"} if name in inline else {}))
-        g[name] = numba.njit(**opts)(types.FunctionType(py.__code__, g, py.__name__,
-                                                        py.__defaults__, py.__closure__))
-    return g
-
-
-#: The loops with force fields (:func:`uncached` copies; see the module's notes).
+#: The loops with force fields (``userfn.uncached`` copies; see the module's notes).
 FIELDS = uncached(("_field_stages", "_derivative", "_stage", "tableau_chunk", "update_chunk",
                    "verlet_chunk"), globals(), inline=("_field_stages", "_derivative", "_stage"))
-
-
-@functools.lru_cache(maxsize=64)
-def field_adder(fns, parallel):
-    """``add(xs, vs, t, f)``: ``forces.field`` for each user function of
-    ``fns`` in turn (``FieldsStage.add_forces``); its ``parallel`` copy where
-    the Python path picks it.  One dispatcher per tuple (a tuple of
-    dispatchers as an argument would make Numba unify their types).  Kept
-    for the next call with the same functions: the loops compiled for it are
-    reused."""
-    kernel = _kf.field.parallel if parallel else _kf.field.serial
-    add = None
-    for fn in fns:
-        add = _then_field(add, kernel, fn)
-    return add
-
-
-def _then_field(prev, kernel, fn):
-    opts = dict(OPTIONS, cache=False)
-    if prev is None:
-        def add(xs, vs, t, f):
-            kernel(xs, vs, t, fn, f)
-    else:
-        def add(xs, vs, t, f):
-            prev(xs, vs, t, f)
-            kernel(xs, vs, t, fn, f)
-    return numba.njit(**opts)(add)
 
 
 def runner(spec, work, par, scene, xs, vs, f, h, drift, reuse, ff=None, c=None):
@@ -384,7 +336,7 @@ def runner(spec, work, par, scene, xs, vs, f, h, drift, reuse, ff=None, c=None):
     call of the method's driver); step ``first`` of the method's call starts
     at ``t0 + first dt``.  ``reuse``: Verlet's a(x1) is the next step's a0
     (no force reads v, no plane moves x).  ``ff``: the force fields
-    (:func:`field_adder`), None without; ``c`` (S,) float64 the tableau's
+    (``userfn.field_adder``), None without; ``c`` (S,) float64 the tableau's
     nodes.  ``run.done()``: the steps the last call finished (after an
     exception, where the state stands)."""
     kind, A, b, used, symplectic, _ = spec
