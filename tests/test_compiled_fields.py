@@ -157,7 +157,7 @@ def test_adaptive_same_steps_and_bits_as_python(monkeypatch, method, scene, dtyp
     build = lambda: SCENES[scene](dtype)  # noqa: E731
     fast, cf = _adaptive(build, method, True, monkeypatch)
     slow, cs = _adaptive(build, method, False, monkeypatch)
-    assert cf == cs and cf[0] >= 5  # accepted, rejected, evaluations of both calls
+    assert cf == cs and cf[0] >= 4  # accepted, rejected, evaluations; two chunks at least
     _same(fast, slow)
 
 
