@@ -55,8 +55,8 @@ class AdaptiveRK(ExplicitRK):
     rejections in a row and ``max_steps`` accepted steps raise
     :class:`InstabilityError` with the state at the last accepted step.
 
-    Where the system offers it (``system.compiled_chunk``: the one-pass
-    spring scenes of ``kernels.stepping``, planes too), the steps between
+    Where the system offers it (``system.compiled_chunk``: the scenes of
+    ``kernels.stepping``, planes and force fields too), the steps between
     two guard checks run as one compiled call (``kernels.adaptive_loop``,
     from :meth:`compiled_spec` and :meth:`estimator`), with the same steps
     and bits as this Python loop.
@@ -158,8 +158,8 @@ class AdaptiveRK(ExplicitRK):
         # scale (or a checkpoint's): start at that smallest step and let the
         # controller judge it.
         h = max(h, 16 * np.finfo(np.float64).eps * max(abs(t), abs(t_end)))
-        # The whole loop compiled where the system offers it (None: a force
-        # field, pair forces, spheres, tracers, plan.COMPILED off): same bits.
+        # The whole loop compiled where the system offers it (None: pair
+        # forces, spheres, tracers, plan.COMPILED off): same bits.
         compiled = system.compiled_chunk(self, state, t_end - t)
         while run.t < t_end:
             if run.accepted >= max_steps:
