@@ -17,6 +17,7 @@ from fastparticles import _jit, builders
 from fastparticles import guard as fguard
 from fastparticles import methods
 from fastparticles import plan as fplan
+from fastparticles import plan_compiled
 from fastparticles.kernels import adaptive_loop as kadapt
 from fastparticles.methods.adaptive_run import AdaptiveRun
 from fastparticles.scene import state_of
@@ -163,6 +164,7 @@ def test_no_python_step_where_compiled(monkeypatch):
     s = _cloth(planes=True)
     s.run(0.02, method="dop853", rtol=1e-5, atol=1e-8)
     assert calls == [] and s.t == 0.02
+    monkeypatch.setattr(plan_compiled, "FIELD_COMPILE_AFTER", 0)  # fields: at once
     s = _cloth()
     s.add(fp.ForceField(numba.njit(_push)))
     s.run(0.02, method="rk45", rtol=1e-5, atol=1e-8)

@@ -15,11 +15,19 @@ from tiers import F32_SLOW
 import fastparticles as fp
 from fastparticles import methods
 from fastparticles import plan as fplan
+from fastparticles import plan_compiled
 from fastparticles.methods import base as mbase
 from fastparticles.methods.adaptive_run import AdaptiveRun
 from fastparticles.scene import state_of
 
 FIXED = ["euler", "midpoint", "rk4", "symplectic_euler", "verlet"]
+
+
+@pytest.fixture(autouse=True)
+def _compile_at_once(monkeypatch):
+    # These tests compare the compiled loops with the Python path from the
+    # first call (the break-even wait has its own test below).
+    monkeypatch.setattr(plan_compiled, "FIELD_COMPILE_AFTER", 0)
 ADAPTIVE = ["rk45", "dop853"]
 DTYPES = [np.float64, F32_SLOW]  # float32 copies: slow tier (tests/tiers.py)
 
@@ -232,3 +240,38 @@ def test_only_qualifying_scenes_compile(monkeypatch):
     assert _runner(pairs, "rk4") is None
     monkeypatch.setattr(fplan, "COMPILED", False)
     assert _runner(_field_only(np.float64), "rk4") is None
+
+
+@numba.njit
+def _breeze(x, v, t):
+    # A function of its own: no loop of this process was compiled for it.
+    return (0.3 - 0.01 * v[0], -0.2 * x[2], 0.05 * t)
+
+
+def test_python_path_until_it_has_cost_what_compiling_would(monkeypatch):
+    """A scene with a field steps from Python until its field stage has
+    taken FIELD_COMPILE_AFTER evaluations, then compiled: the same bits as
+    the Python path throughout; a new scene with the same field and method
+    compiles at once."""
+    monkeypatch.setattr(plan_compiled, "FIELD_COMPILE_AFTER", 37)
+    monkeypatch.setattr(plan_compiled, "_FIELD_LOOPS", set())
+    monkeypatch.setattr(fplan, "COMPILED", True)
+
+    def scene():
+        s = _base(np.float64, seed=8)
+        s.add(fp.ForceField(_breeze))
+        return s
+    a, ref = scene(), scene()
+    taken = []
+    for _ in range(6):  # rk4: 4 evaluations a step, 3 steps a call
+        taken.append(_runner(a, "rk4") is not None)
+        a.step(1e-3, n=3, method="rk4", check_every=5)
+    monkeypatch.setattr(fplan, "COMPILED", False)
+    for _ in range(6):
+        ref.step(1e-3, n=3, method="rk4", check_every=5)
+    # 12 Python evaluations a call: compiled from the fourth call (36 < 37).
+    assert taken == [False, False, False, False, True, True]
+    _same(a, ref)
+    monkeypatch.setattr(fplan, "COMPILED", True)
+    assert _runner(scene(), "rk4") is not None  # already compiled here
+    assert _runner(scene(), "verlet") is None  # another loop: waits too

@@ -12,6 +12,7 @@ from tiers import F32_SLOW
 import fastparticles as fp
 from fastparticles import _jit, builders
 from fastparticles import plan as fplan
+from fastparticles import plan_compiled
 from fastparticles.errors import InstabilityError
 from fastparticles.kernels import stepping as kstep
 
@@ -144,6 +145,7 @@ def _runner(scene, method):
 def test_only_qualifying_scenes_compile(monkeypatch):
     assert _runner(_cloth(planes=True, pins=True), "rk4") is not None
     assert _runner(_cloth(), "verlet") is not None
+    monkeypatch.setattr(plan_compiled, "FIELD_COMPILE_AFTER", 0)  # at once
     field = _cloth()
     field.add(fp.ForceField(_push))
     assert _runner(field, "rk4") is not None  # fields: tests/test_compiled_fields.py

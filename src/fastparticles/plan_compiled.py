@@ -20,6 +20,24 @@ from .kernels import userfn as kuserfn
 #: Stage order of the forces the loops run (``forces.KINDS``' order).
 _ORDER = {"gravity": 0, "drag": 1, "springs": 2}
 
+#: Derivative evaluations a scene's force fields take from Python before its
+#: chunks run compiled.  The loops that call a user's function cannot be
+#: cached on disk (``kernels.userfn``): every process compiles them, 1.3 s
+#: (euler, verlet) to about 7 s (rk45) on the 2-core Xeon VM, and they save
+#: about 8 us per evaluation at 1e3 particles.  Compiled at once, every short
+#: run with a field would be slower than before; as in ski rental they are
+#: compiled once the Python path has spent about what compiling costs, so a
+#: run pays at most about twice the better of the two.  Loops this process
+#: has already compiled for the same functions, method kind and dtype are
+#: used at once.  0: compile at the first call.  The bits are the same either
+#: way (``tests/test_compiled_fields.py``).
+FIELD_COMPILE_AFTER = 200_000
+
+# (field functions, loop kind, dtype) that ran compiled in this process; a
+# bounded memory, like kernels.userfn's cache of field adders.
+_FIELD_LOOPS = set()
+_FIELD_LOOPS_MAX = 256
+
 
 def field_functions(forces):
     """The user functions of the force fields among ``forces`` (the Plan's
@@ -43,6 +61,8 @@ def runner(plan, staged, csr, spec, work, xs, vs, f, dt, nodes):
     fns = field_functions(plan.forces)
     if fns is None or plan.radius is not None or plan.wrap is not None:
         return None
+    if fns and not _field_loops_pay(plan, fns, spec[0]):
+        return None
     ty = plan.dtype.type
     sp = plan.springs
     pins = plan.pins if plan.pins is not None else np.zeros(0, np.int64)
@@ -64,6 +84,21 @@ def runner(plan, staged, csr, spec, work, xs, vs, f, dt, nodes):
     reuse = not (plan.velocity_dependent or plan.planes is not None)
     return kstep.runner(spec, work, par, scene, xs, vs, f, ty(dt), ty(spec[5] * dt), reuse,
                         ff, c)
+
+
+def _field_loops_pay(plan, fns, kind):
+    """Whether a scene with force fields runs its chunks compiled now
+    (:data:`FIELD_COMPILE_AFTER`)."""
+    key = (fns, kind, plan.dtype.str)
+    if key in _FIELD_LOOPS:
+        return True
+    stage = next(st for st in plan.forces if isinstance(st, FieldsStage))
+    if stage.python_evals < FIELD_COMPILE_AFTER:
+        return False
+    if len(_FIELD_LOOPS) >= _FIELD_LOOPS_MAX:
+        _FIELD_LOOPS.clear()
+    _FIELD_LOOPS.add(key)
+    return True
 
 
 def _staged_arrays(plan, staged, idx):

@@ -66,12 +66,17 @@ class FieldsStage(Stage):
     def __init__(self, fns, n):
         self.fns = fns
         self._kernel = kf.field.pick(n)
+        # Derivative evaluations taken from Python: when they have cost
+        # about what compiling the loops would, the chunks run compiled
+        # (plan_compiled.FIELD_COMPILE_AFTER).
+        self.python_evals = 0
 
     @classmethod
     def bind(cls, entries, model):
         return cls([f.fn for f in entries], model.n) if entries else None
 
     def add_forces(self, xs, vs, t, f):
+        self.python_evals += 1
         for fn in self.fns:
             self._kernel(xs, vs, t, fn, f)
 
