@@ -35,7 +35,7 @@ FIELD_COMPILE_AFTER = 200_000
 
 # (field functions, loop kind, dtype) that ran compiled in this process; a
 # bounded memory, like kernels.userfn's cache of field adders.
-_FIELD_LOOPS = set()
+_FIELD_LOOPS: set[tuple] = set()
 _FIELD_LOOPS_MAX = 256
 
 

@@ -110,7 +110,7 @@ class ParticleSystem:
             return None
         spec, work = got
         # The tableau's nodes: the stage times a force field sees.
-        nodes = getattr(method, "c", None)
+        nodes = method.c
         return self.plan.compiled_chunk(spec, work, state.xs, state.vs, self.f, dt, nodes)
 
     def contacts(self):
@@ -192,6 +192,9 @@ class Method:
         For a method that treats some forces implicitly (implicit Euler):
         ``(y_I, y_R)`` for the stiffness of the forces it takes explicitly
         (stages with ``implicit = False``); None otherwise.
+    c : tuple or None
+        A Runge-Kutta method's nodes (the stage times a force field sees in
+        a compiled chunk, as fractions of the step); None for the others.
     """
 
     name = ""
@@ -204,6 +207,7 @@ class Method:
     butcher = None
     composition: tuple | None = None
     explicit_limits: tuple | None = None
+    c: tuple | None = None
 
     def step(self, system, state, t, dt):  # pragma: no cover - abstract
         raise NotImplementedError
