@@ -31,6 +31,22 @@ def _compile_at_once(monkeypatch):
 ADAPTIVE = ["rk45", "dop853"]
 DTYPES = [np.float64, F32_SLOW]  # float32 copies: slow tier (tests/tiers.py)
 
+# The loops that take a user's function are compiled in every process (no
+# disk cache), 2-9 s per method kind and tuple of functions on 2 cores: the
+# default tier checks rk4 (the tableau loop) and dop853 (the adaptive loop,
+# which rk45 shares) on the one-field scenes; the other methods and the
+# two-field scene are in the slow tier, which CI runs.
+DEFAULT_TIER = {"rk4", "dop853"}
+
+
+def _tier(method, scene=None, adaptive_scenes=("field", "springs_pins", "planes")):
+    slow = method not in DEFAULT_TIER or (method == "dop853" and scene is not None
+                                          and scene not in adaptive_scenes)
+    values = (method,) if scene is None else (method, scene)
+    if slow:
+        return pytest.param(*values, marks=pytest.mark.slow)
+    return method if scene is None else values
+
 
 @numba.njit
 def _swirl(x, v, t):
@@ -126,8 +142,7 @@ def _fixed(build, method, compiled, monkeypatch, dt=1.3e-3):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("scene", sorted(SCENES))
-@pytest.mark.parametrize("method", FIXED)
+@pytest.mark.parametrize("method, scene", [_tier(m, sc) for m in FIXED for sc in sorted(SCENES)])
 def test_fixed_step_same_bits_as_python(monkeypatch, method, scene, dtype):
     build = lambda: SCENES[scene](dtype)  # noqa: E731
     fast = _fixed(build, method, True, monkeypatch)
@@ -159,8 +174,7 @@ def _adaptive(build, method, compiled, monkeypatch, span=0.61):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("scene", sorted(SCENES))
-@pytest.mark.parametrize("method", ADAPTIVE)
+@pytest.mark.parametrize("method, scene", [_tier(m, sc) for m in ADAPTIVE for sc in sorted(SCENES)])
 def test_adaptive_same_steps_and_bits_as_python(monkeypatch, method, scene, dtype):
     build = lambda: SCENES[scene](dtype)  # noqa: E731
     fast, cf = _adaptive(build, method, True, monkeypatch)
@@ -189,7 +203,9 @@ def _raising(fn, dtype=np.float64):
     return s
 
 
-@pytest.mark.parametrize("method", FIXED + ADAPTIVE)
+@pytest.mark.parametrize("method", [_tier(m) if m != "dop853" else
+                                    pytest.param(m, marks=pytest.mark.slow)
+                                    for m in FIXED + ADAPTIVE])
 def test_field_raising_mid_chunk_leaves_the_python_step(monkeypatch, method):
     """The raise comes several steps into a guard chunk: x, v and t are
     those of the last whole (accepted) step, the step where the Python path
@@ -242,12 +258,6 @@ def test_only_qualifying_scenes_compile(monkeypatch):
     assert _runner(_field_only(np.float64), "rk4") is None
 
 
-@numba.njit
-def _breeze(x, v, t):
-    # A function of its own: no loop of this process was compiled for it.
-    return (0.3 - 0.01 * v[0], -0.2 * x[2], 0.05 * t)
-
-
 def test_python_path_until_it_has_cost_what_compiling_would(monkeypatch):
     """A scene with a field steps from Python until its field stage has
     taken FIELD_COMPILE_AFTER evaluations, then compiled: the same bits as
@@ -259,7 +269,7 @@ def test_python_path_until_it_has_cost_what_compiling_would(monkeypatch):
 
     def scene():
         s = _base(np.float64, seed=8)
-        s.add(fp.ForceField(_breeze))
+        s.add(fp.ForceField(_swirl))  # the set of compiled loops starts empty
         return s
     a, ref = scene(), scene()
     taken = []
