@@ -175,3 +175,42 @@ def test_an_edit_to_an_inlined_callee_recompiles_its_caller(tmp_path):
     lanes.write_text(text.replace("vn_new = -kr * vn\n", "vn_new = -(kr + kr) * vn\n"))
     v2, _ = vz()
     assert v2 == 2 * 0.5 * 2.0  # the edited response, not stale machine code
+
+
+def _save_many(cache_path, who, n, barrier, numba_own):
+    from numba.core import caching
+
+    from fastparticles import _cachelock
+    if numba_own:  # the check that this test fails without the lock
+        caching.IndexDataCacheFile.save = _cachelock._numba_save
+    f = caching.IndexDataCacheFile(cache_path, "kernel", "stamp")
+    barrier.wait()
+    for k in range(n):
+        f.save((who, k), f"{who}-{k}")
+
+
+def test_concurrent_cache_saves_keep_every_entry_with_its_own_code(tmp_path, numba_own=False):
+    # Processes compiling different signatures of one kernel at the same
+    # time (batch workers sharing the cache) save into one index: every
+    # signature must end up in the index, naming the file of its own data
+    # (Numba's own save let two writers take the same file name, and the
+    # index then pointed one signature at another's machine code).
+    import multiprocessing as mp
+
+    from numba.core import caching
+    ctx = mp.get_context("fork")
+    procs, n = 4, 30
+    barrier = ctx.Barrier(procs)
+    ps = [ctx.Process(target=_save_many, args=(str(tmp_path), w, n, barrier, numba_own))
+          for w in range(procs)]
+    for p in ps:
+        p.start()
+    for p in ps:
+        p.join(120)
+    assert [p.exitcode for p in ps] == [0] * procs
+    f = caching.IndexDataCacheFile(str(tmp_path), "kernel", "stamp")
+    index = f._load_index()
+    assert sorted(index) == sorted((w, k) for w in range(procs) for k in range(n))
+    assert len(set(index.values())) == len(index)
+    for key in index:
+        assert f.load(key) == f"{key[0]}-{key[1]}", key

@@ -114,6 +114,10 @@ WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY")
 
 import numba  # noqa: E402
 
+from . import _cachelock  # noqa: E402
+
+_cachelock.install()  # one writer at a time for the disk cache's index
+
 if _THREADS is not None and "NUMBA_NUM_THREADS" not in ENV_SET:
     # The pool was sized by NUMBA_NUM_THREADS or by an earlier import of numba:
     # use part of it (for kernels launched from this Python thread).
