@@ -15,10 +15,11 @@ signature's code or is not written yet.  POSIX only (``fcntl``); elsewhere
 Numba's own save runs.
 """
 
+import importlib
 import os
 
 try:
-    import fcntl
+    fcntl = importlib.import_module("fcntl")
 except ImportError:  # pragma: no cover - not POSIX
     fcntl = None
 
