@@ -17,7 +17,9 @@ Numba's own save runs.
 
 import importlib
 import os
+from types import ModuleType
 
+fcntl: ModuleType | None
 try:
     fcntl = importlib.import_module("fcntl")
 except ImportError:  # pragma: no cover - not POSIX
