@@ -265,3 +265,19 @@ def separation(xi, yi, zi, xj, yj, zj, Lx, Ly, Lz, ix, iy, iz):
     """``l = x_i - x_j`` [m], minimum image per axis (:func:`min_image`)."""
     return (min_image(xi - xj, Lx, ix), min_image(yi - yj, Ly, iy),
             min_image(zi - zj, Lz, iz))
+
+
+@jit
+def lj_factor(r2, s2, c24, rc2):
+    """The Lennard-Jones force factor ``ff`` [1/m^2 x energy]: the force on
+    i from j is ``ff * l`` with ``l = x_i - x_j``, ``r2 = |l|^2``, ``s2 =
+    sigma^2``, ``c24 = 24 eps``; 0 at and beyond ``rc2``.  One division, no
+    square root; branch-free (every listed pair is computed and the ones
+    beyond the cutoff give an exact 0: a select, not a mispredicted branch;
+    r2 > 0 there, so the discarded value is finite).  Written once for the
+    full-list, half-list and mirrored kernels, whose bits must agree."""
+    ir2 = 1.0 / r2
+    s6 = s2 * ir2
+    s6 = s6 * s6 * s6
+    ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
+    return ff if r2 < rc2 else 0.0 * ff

@@ -27,7 +27,7 @@ inverses [1/m], 0 on free axes, in the positions' dtype
 import math
 
 from .._jit import prange, twin
-from ._lanes import box_scalars, separation, serial_sum
+from ._lanes import box_scalars, lj_factor, separation, serial_sum
 # The half-list LJ kernel, named here too (pairs.lj_forces_half).
 from .pairs_half import lj_forces_half, lj_forces_halflist  # noqa: F401
 
@@ -74,15 +74,7 @@ def lj_forces(xs, ptr, nbr, L, inv_L, rc2, eps, sigma, f):
         for k in range(ptr[i], ptr[i + 1]):
             j = nbr[k]
             lx, ly, lz = separation(xi, yi, zi, x_[j], y_[j], z_[j], Lx, Ly, Lz, ix, iy, iz)
-            r2 = lx * lx + ly * ly + lz * lz
-            # branch-free: every listed pair is computed and the ones beyond
-            # the cutoff add an exact 0 (a select, not a mispredicted branch;
-            # r2 > 0 there, so the discarded value is finite)
-            ir2 = 1.0 / r2
-            s6 = s2 * ir2
-            s6 = s6 * s6 * s6
-            ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
-            ff = ff if r2 < rc2 else 0.0 * ff
+            ff = lj_factor(lx * lx + ly * ly + lz * lz, s2, c24, rc2)
             fx += ff * lx
             fy += ff * ly
             fz += ff * lz

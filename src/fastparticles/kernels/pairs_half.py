@@ -5,7 +5,7 @@ the bits of ``pairs.lj_forces`` over the same full list, in blocks of slots
 import numpy as np
 
 from .._jit import inline, jit, prange, twin
-from ._lanes import box_scalars, separation
+from ._lanes import box_scalars, lj_factor, separation
 
 
 @jit
@@ -35,13 +35,7 @@ def _lj_terms(nbr, a, b, xi, yi, zi, x_, y_, z_, box, rc2, s2, c24, gx, gy, gz):
         gz[q] = z_[j]
     for q in range(b - a):
         lx, ly, lz = separation(xi, yi, zi, gx[q], gy[q], gz[q], Lx, Ly, Lz, ix, iy, iz)
-        r2 = lx * lx + ly * ly + lz * lz
-        # branch-free, as in lj_forces
-        ir2 = 1.0 / r2
-        s6 = s2 * ir2
-        s6 = s6 * s6 * s6
-        ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
-        ff = ff if r2 < rc2 else 0.0 * ff
+        ff = lj_factor(lx * lx + ly * ly + lz * lz, s2, c24, rc2)
         gx[q] = ff * lx
         gy[q] = ff * ly
         gz[q] = ff * lz
@@ -132,13 +126,7 @@ def _before_block_rows(xs, ptr, nbr, box, rc2, s2, c24, lo, hi, f):
             if j >= hi:
                 break
             lx, ly, lz = separation(x_[j], y_[j], z_[j], xp, yp, zp, Lx, Ly, Lz, ix, iy, iz)
-            r2 = lx * lx + ly * ly + lz * lz
-            # the arithmetic of _lj_terms, term for term
-            ir2 = 1.0 / r2
-            s6 = s2 * ir2
-            s6 = s6 * s6 * s6
-            ff = c24 * s6 * (2.0 * s6 - 1.0) * ir2
-            ff = ff if r2 < rc2 else 0.0 * ff
+            ff = lj_factor(lx * lx + ly * ly + lz * lz, s2, c24, rc2)
             f[0, j] += ff * lx
             f[1, j] += ff * ly
             f[2, j] += ff * lz
