@@ -10,6 +10,23 @@ from fastparticles.kernels import pairs as kp
 from test_pairs import EPS, HI, LO, RC, SIG, SKIN, force, liquid, lj_reference, soa  # noqa: F401
 
 
+
+def sorted_grid(xs, cell, lo, hi, per):
+    """The grid of a stage's last sort: ``(order, grid, xc, start, ntot)``
+    with ``xc`` the positions in slot order and ``start`` each cell's first
+    slot (the half-list build reads particles in the cells they were sorted
+    under)."""
+    from fastparticles.kernels import cells as kc
+    order, grid = nb.cell_grid(xs, cell, lo, hi, per)
+    xc = np.ascontiguousarray(xs[:, order])
+    origin, inv_size, ncell = grid
+    ntot = int(ncell.prod())
+    cid = np.empty(xc.shape[1], np.int64)
+    kc.cell_ids(xc, origin, inv_size, ncell, per, cid)
+    start = np.empty(ntot + 1, np.int64)
+    kc.counting_sort(cid, ntot, np.empty_like(order), start)
+    return order, grid, xc, start, ntot
+
 def _case(periodic, n_side=4, seed=5):
     x, side = liquid(n_side, jitter=0.15, seed=seed)
     x = LO + np.mod(x, HI - LO)  # inside the test's box on its periodic axes
@@ -81,19 +98,12 @@ def _stored(periodic, shift, seed=3, cell=1.3):
     (7 searched per axis of 9: the stencil does not wrap onto itself), then
     each moved by up to ``shift`` (many leave their cells): the positions
     now, the grid, the slots of each cell, the box and the largest move."""
-    from fastparticles.kernels import cells as kc
     x, side = liquid(7, jitter=0.15, seed=seed)
     lo, hi = LO, LO + side
     xs = soa(lo + np.mod(x, side))
     per = np.array(periodic)
-    order, grid = nb.cell_grid(xs, cell, lo, hi, per)
-    xc = np.ascontiguousarray(xs[:, order])
+    order, grid, xc, start, ntot = sorted_grid(xs, cell, lo, hi, per)
     origin, inv_size, ncell = grid
-    ntot = int(ncell.prod())
-    cid = np.empty(xc.shape[1], np.int64)
-    kc.cell_ids(xc, origin, inv_size, ncell, per, cid)
-    start = np.empty(ntot + 1, np.int64)
-    kc.counting_sort(cid, ntot, np.empty_like(order), start)
     rng = np.random.default_rng(seed + 1)
     d = rng.normal(size=xc.shape)
     d *= shift * rng.uniform(0.0, 1.0, xc.shape[1]) / np.linalg.norm(d, axis=0)

@@ -20,6 +20,7 @@ from fastparticles.kernels import neighbors as nb
 from fastparticles.kernels import pairs as kp
 
 from test_interactions import lattice, lj_brute
+from test_pairs_half import sorted_grid
 
 EPS, SIG, RC, SKIN = 0.85, 1.1, 2.5, 0.3
 
@@ -255,19 +256,12 @@ def test_box_of_twice_the_cutoff_leaves_no_default_skin(kernels):
 def _stored_moved(periodic, shift, seed):
     """Particles stored in the cell order of a grid of 1.3-wide cells, then
     each moved by up to ``shift`` [m] (several cells)."""
-    from fastparticles.kernels import cells as kc
     lo = np.array([-2.0, 1.0, 0.5])
     side = np.full(3, 11.5)
     xs = np.ascontiguousarray(_liquid(8, side / 8, lo, 0.2, seed).T)
     per = np.array(periodic)
-    order, grid = nb.cell_grid(xs, 1.3, lo, lo + side, per)
-    xc = np.ascontiguousarray(xs[:, order])
+    order, grid, xc, start, ntot = sorted_grid(xs, 1.3, lo, lo + side, per)
     origin, inv_size, ncell = grid
-    ntot = int(ncell.prod())
-    cid = np.empty(xc.shape[1], np.int64)
-    kc.cell_ids(xc, origin, inv_size, ncell, per, cid)
-    start = np.empty(ntot + 1, np.int64)
-    kc.counting_sort(cid, ntot, np.empty_like(order), start)
     rng = np.random.default_rng(seed + 1)
     d = rng.normal(size=xc.shape)
     d *= shift * rng.uniform(0.2, 1.0, xc.shape[1]) / np.linalg.norm(d, axis=0)
