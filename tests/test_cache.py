@@ -214,3 +214,18 @@ def test_concurrent_cache_saves_keep_every_entry_with_its_own_code(tmp_path, num
     assert len(set(index.values())) == len(index)
     for key in index:
         assert f.load(key) == f"{key[0]}-{key[1]}", key
+
+
+def test_cache_save_without_flock_falls_back_to_numbas_own(tmp_path, monkeypatch):
+    # A file system that refuses flock (ENOLCK on some NFS mounts) must not
+    # turn every compile into an error: the entry is saved unlocked.
+    from numba.core import caching
+
+    from fastparticles import _cachelock
+
+    def no_flock(fd, op):
+        raise OSError(37, "No locks available")
+    monkeypatch.setattr(_cachelock.fcntl, "flock", no_flock)
+    f = caching.IndexDataCacheFile(str(tmp_path), "kernel", "stamp")
+    f.save(("sig", 7), "code of sig 7")
+    assert f.load(("sig", 7)) == "code of sig 7"

@@ -42,7 +42,10 @@ def locked_save(self, key, data):
     except OSError:  # a cache directory we cannot create files in: Numba's own
         return _numba_save(self, key, data)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:  # a file system without flock (some NFS): Numba's own
+            return _numba_save(self, key, data)
         overloads = self._load_index()
         name = overloads.get(key)
         if name is None:
